@@ -1,0 +1,11 @@
+//! Rigid-body state and the non-smooth contact dynamics (Moreau–Jean) solve.
+
+mod bodies;
+mod contact;
+mod local;
+mod solver;
+
+pub use bodies::{BodyKind, Bodies, Disks, Segments};
+pub use contact::{Contact, ContactKey};
+pub use local::{solve_local, LocalProblem};
+pub use solver::{solve_contacts, SolveReport, SolverMethod, SolverSettings};

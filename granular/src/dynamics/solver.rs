@@ -1,0 +1,180 @@
+//! Global contact solve: non-linear Gauss–Seidel over the contacts, driven either by a queue
+//! (Constant et al. 2018) or by plain sweeps. Stages: warm start, relax until converged.
+
+use super::{solve_local, Bodies, Contact, LocalProblem};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+/// Order in which the Gauss–Seidel iteration visits contacts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SolverMethod {
+    /// FIFO of contacts; a contact whose impulse changed re-queues its neighbours.
+    Queue,
+    /// Sweeps over every contact until a whole sweep changes nothing.
+    Sweep,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SolverSettings {
+    pub method: SolverMethod,
+    /// Geometric tolerance (m): the solve stops when no contact's relative velocity changes by
+    /// more than tolerance/Δt, i.e. the residual interpenetration error over the step is below it.
+    pub tolerance: f64,
+    /// Work cap: at most this many local solves per contact before reporting non-convergence.
+    pub max_work_per_contact: usize,
+}
+
+/// What one contact solve did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SolveReport {
+    pub local_solves: u64,
+    pub converged: bool,
+}
+
+/// Solves all contacts of one step in place: on return every body velocity is post-contact
+/// (u⁺) and every contact holds its impulse P. Contacts arrive with the previous step's
+/// impulses (warm start) or zero.
+pub fn solve_contacts(contacts: &mut [Contact], bodies: &mut Bodies, dt: f64, settings: &SolverSettings) -> SolveReport {
+    warm_start(contacts, bodies);
+    let tol_velocity = settings.tolerance / dt;
+    let cap = (settings.max_work_per_contact as u64).saturating_mul(contacts.len() as u64);
+    let friction = contacts.iter().any(|c| c.mu > 0.0);
+    match (settings.method, friction) {
+        (SolverMethod::Queue, true) => relax_queue::<true>(contacts, bodies, dt, tol_velocity, cap),
+        (SolverMethod::Queue, false) => relax_queue::<false>(contacts, bodies, dt, tol_velocity, cap),
+        (SolverMethod::Sweep, true) => relax_sweeps::<true>(contacts, bodies, dt, tol_velocity, cap),
+        (SolverMethod::Sweep, false) => relax_sweeps::<false>(contacts, bodies, dt, tol_velocity, cap),
+    }
+}
+
+/// Warm start: u ← u + M⁻¹ Hᵀ P_prev for every contact.
+fn warm_start(contacts: &[Contact], bodies: &mut Bodies) {
+    for c in contacts {
+        if c.impulse_n != 0.0 || c.impulse_t != 0.0 {
+            c.apply_impulse(bodies, c.impulse_n, c.impulse_t);
+        }
+    }
+}
+
+/// One local Gauss–Seidel update of contact `c`: U_free = U − W P_c + (g/Δt, 0), P_c ← solve_local,
+/// bodies updated with the increment. Returns |W ΔP|_∞, the change of the contact's relative
+/// velocity (m/s). `FRICTION = false` solves the normal row only (μ = 0 everywhere).
+#[inline]
+fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies, inv_dt: f64) -> f64 {
+    let (pn, pt) = (c.impulse_n, c.impulse_t);
+    let (un, ut) = c.relative_velocity(bodies);
+    let u_free_n = un - c.w_nn * pn - c.w_nt * pt + c.gap * inv_dt;
+    let (new_pn, new_pt) = if FRICTION {
+        solve_local(&LocalProblem {
+            u_free_n,
+            u_free_t: ut - c.w_nt * pn - c.w_tt * pt,
+            w_nn: c.w_nn,
+            w_nt: c.w_nt,
+            w_tt: c.w_tt,
+            mu: c.mu,
+        })
+    } else {
+        ((-u_free_n / c.w_nn).max(0.0), 0.0)
+    };
+    let (dpn, dpt) = (new_pn - pn, new_pt - pt);
+    if dpn == 0.0 && dpt == 0.0 {
+        return 0.0;
+    }
+    c.apply_impulse(bodies, dpn, dpt);
+    c.impulse_n = new_pn;
+    c.impulse_t = new_pt;
+    let dun = c.w_nn * dpn + c.w_nt * dpt;
+    if FRICTION {
+        dun.abs().max((c.w_nt * dpn + c.w_tt * dpt).abs())
+    } else {
+        dun.abs()
+    }
+}
+
+/// Queue-driven Gauss–Seidel: every contact starts in a FIFO; a popped contact is relaxed, and
+/// if its relative velocity changed by more than the tolerance, the contacts sharing a dynamic
+/// body with it are queued again (if not already queued). Converged when the queue empties.
+fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, dt: f64, tol: f64, cap: u64) -> SolveReport {
+    let adjacency = Adjacency::new(contacts, bodies);
+    let mut queue: VecDeque<u32> = (0..contacts.len() as u32).collect();
+    let mut queued = vec![true; contacts.len()];
+    let inv_dt = 1.0 / dt;
+    let mut work = 0u64;
+    while let Some(ci) = queue.pop_front() {
+        if work >= cap {
+            return SolveReport { local_solves: work, converged: false };
+        }
+        let ci = ci as usize;
+        queued[ci] = false;
+        work += 1;
+        if relax_one::<FRICTION>(&mut contacts[ci], bodies, inv_dt) > tol {
+            let c = &contacts[ci];
+            for body in [c.a, c.b] {
+                for &other in adjacency.of(body as usize) {
+                    let o = other as usize;
+                    if o != ci && !queued[o] {
+                        queued[o] = true;
+                        queue.push_back(other);
+                    }
+                }
+            }
+        }
+    }
+    SolveReport { local_solves: work, converged: true }
+}
+
+/// Plain non-linear Gauss–Seidel: sweep all contacts in order until one sweep changes no
+/// relative velocity by more than the tolerance.
+fn relax_sweeps<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, dt: f64, tol: f64, cap: u64) -> SolveReport {
+    let inv_dt = 1.0 / dt;
+    let mut work = 0u64;
+    loop {
+        let mut change = 0.0f64;
+        for c in contacts.iter_mut() {
+            change = change.max(relax_one::<FRICTION>(c, bodies, inv_dt));
+        }
+        work += contacts.len() as u64;
+        if change <= tol {
+            return SolveReport { local_solves: work, converged: true };
+        }
+        if work >= cap {
+            return SolveReport { local_solves: work, converged: false };
+        }
+    }
+}
+
+/// Contacts incident to each dynamic body, in compressed rows (kinematic bodies have none:
+/// a wall's velocity never changes, so it propagates nothing).
+struct Adjacency {
+    start: Vec<u32>,
+    list: Vec<u32>,
+}
+
+impl Adjacency {
+    fn new(contacts: &[Contact], bodies: &Bodies) -> Self {
+        let mut start = vec![0u32; bodies.len() + 1];
+        let incident = |c: &Contact| [c.a as usize, c.b as usize].into_iter().filter(|&k| bodies.is_dynamic(k));
+        for c in contacts {
+            for k in incident(c) {
+                start[k + 1] += 1;
+            }
+        }
+        for k in 0..bodies.len() {
+            start[k + 1] += start[k];
+        }
+        let mut fill = start.clone();
+        let mut list = vec![0u32; start[bodies.len()] as usize];
+        for (i, c) in contacts.iter().enumerate() {
+            for k in incident(c) {
+                list[fill[k] as usize] = i as u32;
+                fill[k] += 1;
+            }
+        }
+        Self { start, list }
+    }
+
+    fn of(&self, body: usize) -> &[u32] {
+        &self.list[self.start[body] as usize..self.start[body + 1] as usize]
+    }
+}

@@ -1,0 +1,11 @@
+//! Grainflow's granular solver: non-smooth contact dynamics (Moreau–Jean) of rigid 2D grains
+//! made of disks, with a queue-driven Gauss–Seidel contact solver.
+//!
+//! Folders follow the concepts: [`geometry`] (shapes, mass properties, gaps), [`dynamics`]
+//! (body state, local and global contact solves), [`pipeline`] (broad phase and time step),
+//! [`scene`] (scene files and column preparation), [`measure`] (mobility, orientations),
+//! [`output`] (VTK, summaries, packings) and [`run`] (a whole run with its progress bar).
+
+pub mod dynamics;
+pub mod geometry;
+pub mod pipeline;

@@ -1,0 +1,217 @@
+//! The granular world and its time step (Moreau–Jean, DESIGN.md §2):
+//! free velocity → detection → contact solve → symplectic Euler update.
+
+use super::BroadPhase;
+use crate::dynamics::{solve_contacts, Bodies, Contact, ContactKey, Disks, Segments, SolverSettings};
+use crate::geometry::{disk_disk, disk_segment, Vec2};
+use serde::{Deserialize, Serialize};
+
+/// Coulomb coefficients per pair of materials (symmetric, indexed by material id).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FrictionTable {
+    n: usize,
+    mu: Vec<f64>,
+}
+
+impl FrictionTable {
+    /// Table for `n` materials, all pairs frictionless.
+    pub fn new(n: usize) -> Self {
+        Self { n, mu: vec![0.0; n * n] }
+    }
+
+    pub fn set(&mut self, a: u8, b: u8, mu: f64) {
+        let (a, b) = (a as usize, b as usize);
+        self.mu[a * self.n + b] = mu;
+        self.mu[b * self.n + a] = mu;
+    }
+
+    #[inline]
+    pub fn get(&self, a: u8, b: u8) -> f64 {
+        self.mu[a as usize * self.n + b as usize]
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WorldSettings {
+    pub solver: SolverSettings,
+    /// Pairs with a gap below this are potential contacts of the step (m).
+    pub alert_distance: f64,
+    /// A sub-step whose contact solve does not converge is redone as two half steps, at most
+    /// this many times in a row.
+    pub max_halvings: u32,
+    /// Sub-step rule: no point of a grain moves more than this fraction of the smallest radius
+    /// per sub-step (DESIGN.md §2 uses 1/8).
+    pub max_displacement_fraction: f64,
+    /// Lower bound on the number of sub-steps per call of [`World::advance`].
+    pub min_substeps: u32,
+}
+
+/// Counters accumulated over the world's life.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepStats {
+    /// Accepted sub-steps (after retries).
+    pub sub_steps: u64,
+    /// Local contact solves (Gauss–Seidel work).
+    pub local_solves: u64,
+    /// Sub-steps redone as two half steps because their solve did not converge.
+    pub retries: u64,
+    /// Sub-steps accepted without convergence (the smallest allowed step still failed).
+    pub unconverged: u64,
+    /// Largest interpenetration seen at the start of a sub-step (m, ≥ 0).
+    pub max_penetration: f64,
+}
+
+/// Everything the granular solver evolves; plain data, serialisable for checkpoints.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct World {
+    pub bodies: Bodies,
+    pub disks: Disks,
+    pub segments: Segments,
+    pub friction: FrictionTable,
+    /// Gravitational acceleration (m/s²).
+    pub gravity: Vec2,
+    pub settings: WorldSettings,
+    pub broad: BroadPhase,
+    /// Contacts of the last accepted sub-step, with their impulses.
+    pub contacts: Vec<Contact>,
+    /// Duration of the last accepted sub-step (s), to turn impulses into forces.
+    pub last_dt: f64,
+    pub time: f64,
+    pub stats: StepStats,
+}
+
+impl World {
+    pub fn new(bodies: Bodies, disks: Disks, segments: Segments, friction: FrictionTable, gravity: Vec2, settings: WorldSettings) -> Self {
+        let margin = settings.alert_distance;
+        Self {
+            bodies,
+            disks,
+            segments,
+            friction,
+            gravity,
+            settings,
+            broad: BroadPhase::new(margin),
+            contacts: Vec::new(),
+            last_dt: 0.0,
+            time: 0.0,
+            stats: StepStats::default(),
+        }
+    }
+
+    /// Advances by `dt` in n_sub = max(n_min, ⌈v_max (Δt) / (f r_min)⌉) equal sub-steps, where
+    /// v_max bounds the speed of every disk point over the step (DESIGN.md §2). Returns n_sub.
+    pub fn advance(&mut self, dt: f64) -> u32 {
+        let step_limit = self.settings.max_displacement_fraction * self.disks.min_radius();
+        let v_max = self.max_point_speed() + self.gravity.norm() * dt;
+        let n = ((v_max * dt / step_limit).ceil() as u32).max(self.settings.min_substeps).max(1);
+        let h = dt / n as f64;
+        for _ in 0..n {
+            self.substep(h, 0);
+        }
+        n
+    }
+
+    /// Largest |u_k| + |ω_k| ρ_k over dynamic bodies, ρ_k the reach of body k's disks.
+    fn max_point_speed(&self) -> f64 {
+        (0..self.disks.len())
+            .map(|i| {
+                let k = self.disks.body[i] as usize;
+                let reach = self.disks.offset[i].norm() + self.disks.radius[i];
+                self.bodies.velocity[k].norm() + self.bodies.omega[k].abs() * reach
+            })
+            .fold(0.0, f64::max)
+    }
+
+    /// One Moreau–Jean sub-step; redone as two half steps if its solve does not converge.
+    fn substep(&mut self, dt: f64, depth: u32) {
+        self.detect();
+        let velocity0 = self.bodies.velocity.clone();
+        let omega0 = self.bodies.omega.clone();
+        self.free_velocity(dt);
+        let report = solve_contacts(&mut self.contacts, &mut self.bodies, dt, &self.settings.solver);
+        self.stats.local_solves += report.local_solves;
+        if !report.converged && depth < self.settings.max_halvings {
+            self.stats.retries += 1;
+            self.bodies.velocity = velocity0;
+            self.bodies.omega = omega0;
+            self.substep(0.5 * dt, depth + 1);
+            self.substep(0.5 * dt, depth + 1);
+            return;
+        }
+        if !report.converged {
+            self.stats.unconverged += 1;
+        }
+        self.store_impulses();
+        self.integrate(dt);
+        self.last_dt = dt;
+        self.stats.sub_steps += 1;
+    }
+
+    /// Detection: refresh the Verlet list if needed, then keep the candidates whose gap is
+    /// below the alert distance as this step's contacts, warm-started with their impulses.
+    fn detect(&mut self) {
+        if self.broad.needs_rebuild(&self.disks, &self.segments, &self.bodies) {
+            self.broad.rebuild(&self.disks, &self.segments, &self.bodies, self.settings.alert_distance);
+        }
+        self.contacts.clear();
+        let alert = self.settings.alert_distance;
+        for cand in &self.broad.candidates {
+            let (p, a, b) = match cand.key {
+                ContactKey::DiskDisk { disk, other } => {
+                    let (i, j) = (disk as usize, other as usize);
+                    let p = disk_disk(self.disks.world[i], self.disks.radius[i], self.disks.world[j], self.disks.radius[j]);
+                    (p, self.disks.body[i] as usize, self.disks.body[j] as usize)
+                }
+                ContactKey::DiskSegment { disk, segment } => {
+                    let (i, s) = (disk as usize, segment as usize);
+                    let (p0, p1) = self.segments.world(s, &self.bodies);
+                    let p = disk_segment(self.disks.world[i], self.disks.radius[i], p0, p1);
+                    (p, self.disks.body[i] as usize, self.segments.body[s] as usize)
+                }
+            };
+            if p.gap >= alert {
+                continue;
+            }
+            self.stats.max_penetration = self.stats.max_penetration.max(-p.gap);
+            let mu = self.friction.get(self.bodies.material[a], self.bodies.material[b]);
+            let mut c = Contact::new(cand.key, a, b, &p, mu, &self.bodies);
+            c.impulse_n = cand.impulse_n;
+            c.impulse_t = cand.impulse_t;
+            self.contacts.push(c);
+        }
+    }
+
+    /// u_free = u + Δt g for dynamic bodies (kinematic bodies keep their prescribed velocity).
+    fn free_velocity(&mut self, dt: f64) {
+        for k in 0..self.bodies.len() {
+            if self.bodies.is_dynamic(k) {
+                self.bodies.velocity[k] += self.gravity * dt;
+            }
+        }
+    }
+
+    /// Writes the step's impulses back to the candidate list (zero for pairs not in contact).
+    fn store_impulses(&mut self) {
+        let mut ci = 0;
+        for cand in self.broad.candidates.iter_mut() {
+            if ci < self.contacts.len() && self.contacts[ci].key == cand.key {
+                cand.impulse_n = self.contacts[ci].impulse_n;
+                cand.impulse_t = self.contacts[ci].impulse_t;
+                ci += 1;
+            } else {
+                cand.impulse_n = 0.0;
+                cand.impulse_t = 0.0;
+            }
+        }
+    }
+
+    /// Symplectic Euler with the post-contact velocities: x ← x + Δt u⁺, θ ← θ + Δt ω⁺.
+    fn integrate(&mut self, dt: f64) {
+        for k in 0..self.bodies.len() {
+            self.bodies.position[k] += self.bodies.velocity[k] * dt;
+            self.bodies.angle[k] += self.bodies.omega[k] * dt;
+        }
+        self.disks.update_world(&self.bodies);
+        self.time += dt;
+    }
+}
