@@ -28,6 +28,9 @@ pub struct Contact {
     pub gap: f64,
     /// Coulomb coefficient of the material pair.
     pub mu: f64,
+    /// |r_a|, |r_b|: lever arm lengths, to bound how a body's spin changes this contact's velocity.
+    pub arm_a: f64,
+    pub arm_b: f64,
     /// r_a × n, r_a × t, r_b × n, r_b × t.
     pub an: f64,
     pub at: f64,
@@ -63,6 +66,8 @@ impl Contact {
             point: p.point,
             gap: p.gap,
             mu,
+            arm_a: ra.norm(),
+            arm_b: rb.norm(),
             an,
             at,
             bn,

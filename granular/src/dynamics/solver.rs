@@ -57,11 +57,12 @@ fn warm_start(contacts: &[Contact], bodies: &mut Bodies) {
     }
 }
 
-/// One local Gauss–Seidel update of contact `c`: U_free = U − W P_c + (g/Δt, 0), P_c ← solve_local,
-/// bodies updated with the increment. Returns |W ΔP|_∞, the change of the contact's relative
-/// velocity (m/s). `FRICTION = false` solves the normal row only (μ = 0 everywhere).
+/// The local solution for contact `c` given the other contacts' current impulses:
+/// U_free = U − W P_c + (g/Δt, 0), then the closed-form law. Returns the impulse increment
+/// (ΔP_n, ΔP_t) and |W ΔP|_∞, the change it makes to the contact's relative velocity (m/s).
+/// `FRICTION = false` solves the normal row only (μ = 0 everywhere).
 #[inline]
-fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies, inv_dt: f64) -> f64 {
+fn local_increment<const FRICTION: bool>(c: &Contact, bodies: &Bodies, inv_dt: f64) -> (f64, f64, f64) {
     let (pn, pt) = (c.impulse_n, c.impulse_t);
     let (un, ut) = c.relative_velocity(bodies);
     let u_free_n = un - c.w_nn * pn - c.w_nt * pt + c.gap * inv_dt;
@@ -78,27 +79,35 @@ fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies, inv_dt:
         ((-u_free_n / c.w_nn).max(0.0), 0.0)
     };
     let (dpn, dpt) = (new_pn - pn, new_pt - pt);
-    if dpn == 0.0 && dpt == 0.0 {
-        return 0.0;
-    }
-    c.apply_impulse(bodies, dpn, dpt);
-    c.impulse_n = new_pn;
-    c.impulse_t = new_pt;
-    let dun = c.w_nn * dpn + c.w_nt * dpt;
-    if FRICTION {
-        dun.abs().max((c.w_nt * dpn + c.w_tt * dpt).abs())
-    } else {
-        dun.abs()
-    }
+    let dun = (c.w_nn * dpn + c.w_nt * dpt).abs();
+    let change = if FRICTION { dun.max((c.w_nt * dpn + c.w_tt * dpt).abs()) } else { dun };
+    (dpn, dpt, change)
 }
 
-/// Queue-driven Gauss–Seidel: every contact starts in a FIFO; a popped contact is relaxed, and
-/// if its relative velocity changed by more than the tolerance, the contacts sharing a dynamic
-/// body with it are queued again (if not already queued). Converged when the queue empties.
+/// One local Gauss–Seidel update of contact `c`; returns the change of its relative velocity.
+#[inline]
+fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies, inv_dt: f64) -> f64 {
+    let (dpn, dpt, change) = local_increment::<FRICTION>(c, bodies, inv_dt);
+    if change > 0.0 {
+        c.apply_impulse(bodies, dpn, dpt);
+        c.impulse_n += dpn;
+        c.impulse_t += dpt;
+    }
+    change
+}
+
+/// Queue-driven Gauss–Seidel (Constant et al. 2018): every contact starts in a FIFO; a popped
+/// contact is relaxed exactly. Each relaxation changes its bodies' velocities by (Δu, Δω), which
+/// changes the relative velocity of every other contact o of those bodies by at most
+/// |Δu| + |Δω| |r_o|; these bounds accumulate per contact since its own last relaxation, and a
+/// contact is queued again once its accumulated perturbation exceeds tolerance/Δt. When the queue
+/// empties, every contact satisfies its law to within tolerance/Δt in velocity, i.e. to within
+/// the geometric tolerance in position over the step.
 fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, dt: f64, tol: f64, cap: u64) -> SolveReport {
     let adjacency = Adjacency::new(contacts, bodies);
     let mut queue: VecDeque<u32> = (0..contacts.len() as u32).collect();
     let mut queued = vec![true; contacts.len()];
+    let mut perturbation = vec![0.0f64; contacts.len()];
     let inv_dt = 1.0 / dt;
     let mut work = 0u64;
     while let Some(ci) = queue.pop_front() {
@@ -107,16 +116,31 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
         }
         let ci = ci as usize;
         queued[ci] = false;
+        perturbation[ci] = 0.0;
         work += 1;
-        if relax_one::<FRICTION>(&mut contacts[ci], bodies, inv_dt) > tol {
-            let c = &contacts[ci];
-            for body in [c.a, c.b] {
-                for &other in adjacency.of(body as usize) {
-                    let o = other as usize;
-                    if o != ci && !queued[o] {
-                        queued[o] = true;
-                        queue.push_back(other);
-                    }
+        let c = &mut contacts[ci];
+        let (dpn, dpt, change) = local_increment::<FRICTION>(c, bodies, inv_dt);
+        if change == 0.0 {
+            continue;
+        }
+        c.apply_impulse(bodies, dpn, dpt);
+        c.impulse_n += dpn;
+        c.impulse_t += dpt;
+        let c = contacts[ci];
+        let force = (dpn * dpn + dpt * dpt).sqrt();
+        for (body, spin_lever) in [(c.a, c.an * dpn + c.at * dpt), (c.b, c.bn * dpn + c.bt * dpt)] {
+            let k = body as usize;
+            let (dv, dw) = (bodies.inv_mass[k] * force, (bodies.inv_inertia[k] * spin_lever).abs());
+            for &other in adjacency.of(k) {
+                let o = other as usize;
+                if o == ci {
+                    continue;
+                }
+                let lever = if contacts[o].a == body { contacts[o].arm_a } else { contacts[o].arm_b };
+                perturbation[o] += dv + dw * lever;
+                if perturbation[o] > tol && !queued[o] {
+                    queued[o] = true;
+                    queue.push_back(other);
                 }
             }
         }

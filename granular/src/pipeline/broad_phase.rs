@@ -3,18 +3,20 @@
 //! Candidates are every disk pair (and disk–segment pair) whose gap is below
 //! `cutoff = alert + margin`. The list stays valid until some disk or wall has moved by more
 //! than `margin / 2` since it was built (two shapes then approach by at most `margin`),
-//! so it is rebuilt only then. Candidates carry the impulses used to warm-start the solver.
+//! so it is rebuilt only then. Candidates carry the forces used to warm-start the solver.
 
 use crate::dynamics::{Bodies, ContactKey, Disks, Segments};
 use crate::geometry::{disk_segment, Vec2};
 use serde::{Deserialize, Serialize};
 
-/// A pair that may come into contact before the next rebuild, with its last impulse.
+/// A pair that may come into contact before the next rebuild, with its last contact force.
+/// The force R = P/Δt (N/m), not the impulse, is kept so that a warm start stays right when the
+/// sub-step changes: P_start = R_prev Δt.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Candidate {
     pub key: ContactKey,
-    pub impulse_n: f64,
-    pub impulse_t: f64,
+    pub force_n: f64,
+    pub force_t: f64,
 }
 
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -54,7 +56,7 @@ impl BroadPhase {
                 .any(|(&k, x0)| (bodies.position[k as usize] - x0).norm_squared() > limit2)
     }
 
-    /// Rebuilds the candidate list for gaps below `alert + margin`, carrying over the impulses
+    /// Rebuilds the candidate list for gaps below `alert + margin`, carrying over the forces
     /// of pairs that were already candidates.
     pub fn rebuild(&mut self, disks: &Disks, segments: &Segments, bodies: &Bodies, alert: f64) {
         let cutoff = alert + self.margin;
@@ -79,7 +81,7 @@ impl BroadPhase {
     }
 }
 
-/// Copies impulses from `old` to the candidates of `fresh` with the same key (both sorted).
+/// Copies forces from `old` to the candidates of `fresh` with the same key (both sorted).
 fn carry_impulses(old: &[Candidate], fresh: &mut [Candidate]) {
     let mut i = 0;
     for c in fresh.iter_mut() {
@@ -87,8 +89,8 @@ fn carry_impulses(old: &[Candidate], fresh: &mut [Candidate]) {
             i += 1;
         }
         if i < old.len() && old[i].key == c.key {
-            c.impulse_n = old[i].impulse_n;
-            c.impulse_t = old[i].impulse_t;
+            c.force_n = old[i].force_n;
+            c.force_t = old[i].force_t;
         }
     }
 }
@@ -189,8 +191,8 @@ impl CellGrid {
                     if disk_segment(disks.world[d], disks.radius[d], p0, p1).gap < cutoff {
                         out.push(Candidate {
                             key: ContactKey::DiskSegment { disk: i, segment: s as u32 },
-                            impulse_n: 0.0,
-                            impulse_t: 0.0,
+                            force_n: 0.0,
+                            force_t: 0.0,
                         });
                     }
                 }
@@ -208,6 +210,6 @@ fn push_disk_pair(disks: &Disks, i: u32, j: u32, cutoff: f64, out: &mut Vec<Cand
     let reach = disks.radius[a] + disks.radius[b] + cutoff;
     if (disks.world[a] - disks.world[b]).norm_squared() < reach * reach {
         let (disk, other) = if i < j { (i, j) } else { (j, i) };
-        out.push(Candidate { key: ContactKey::DiskDisk { disk, other }, impulse_n: 0.0, impulse_t: 0.0 });
+        out.push(Candidate { key: ContactKey::DiskDisk { disk, other }, force_n: 0.0, force_t: 0.0 });
     }
 }

@@ -124,7 +124,7 @@ impl World {
 
     /// One Moreau–Jean sub-step; redone as two half steps if its solve does not converge.
     fn substep(&mut self, dt: f64, depth: u32) {
-        self.detect();
+        self.detect(dt);
         let velocity0 = self.bodies.velocity.clone();
         let omega0 = self.bodies.omega.clone();
         self.free_velocity(dt);
@@ -141,15 +141,15 @@ impl World {
         if !report.converged {
             self.stats.unconverged += 1;
         }
-        self.store_impulses();
+        self.store_forces(dt);
         self.integrate(dt);
         self.last_dt = dt;
         self.stats.sub_steps += 1;
     }
 
     /// Detection: refresh the Verlet list if needed, then keep the candidates whose gap is
-    /// below the alert distance as this step's contacts, warm-started with their impulses.
-    fn detect(&mut self) {
+    /// below the alert distance as this step's contacts, warm-started with P = R_prev Δt.
+    fn detect(&mut self, dt: f64) {
         if self.broad.needs_rebuild(&self.disks, &self.segments, &self.bodies) {
             self.broad.rebuild(&self.disks, &self.segments, &self.bodies, self.settings.alert_distance);
         }
@@ -175,8 +175,8 @@ impl World {
             self.stats.max_penetration = self.stats.max_penetration.max(-p.gap);
             let mu = self.friction.get(self.bodies.material[a], self.bodies.material[b]);
             let mut c = Contact::new(cand.key, a, b, &p, mu, &self.bodies);
-            c.impulse_n = cand.impulse_n;
-            c.impulse_t = cand.impulse_t;
+            c.impulse_n = cand.force_n * dt;
+            c.impulse_t = cand.force_t * dt;
             self.contacts.push(c);
         }
     }
@@ -190,17 +190,18 @@ impl World {
         }
     }
 
-    /// Writes the step's impulses back to the candidate list (zero for pairs not in contact).
-    fn store_impulses(&mut self) {
+    /// Writes the step's contact forces R = P/Δt back to the candidate list (zero for pairs not
+    /// in contact).
+    fn store_forces(&mut self, dt: f64) {
         let mut ci = 0;
         for cand in self.broad.candidates.iter_mut() {
             if ci < self.contacts.len() && self.contacts[ci].key == cand.key {
-                cand.impulse_n = self.contacts[ci].impulse_n;
-                cand.impulse_t = self.contacts[ci].impulse_t;
+                cand.force_n = self.contacts[ci].impulse_n / dt;
+                cand.force_t = self.contacts[ci].impulse_t / dt;
                 ci += 1;
             } else {
-                cand.impulse_n = 0.0;
-                cand.impulse_t = 0.0;
+                cand.force_n = 0.0;
+                cand.force_t = 0.0;
             }
         }
     }
@@ -213,5 +214,46 @@ impl World {
         }
         self.disks.update_world(&self.bodies);
         self.time += dt;
+    }
+}
+
+impl World {
+    /// A world with no bodies yet.
+    pub fn empty(friction: FrictionTable, gravity: Vec2, settings: WorldSettings) -> Self {
+        Self::new(Bodies::default(), Disks::default(), Segments::default(), friction, gravity, settings)
+    }
+
+    /// Adds a rigid grain made of `disks` (centre in the grain's own frame, radius), of density
+    /// `rho` (kg/m³), whose frame is placed at `origin` with angle `angle`. The body's position is
+    /// its centre of mass. Returns the body index.
+    pub fn add_grain(&mut self, origin: Vec2, angle: f64, disks: &[(Vec2, f64)], rho: f64, material: u8) -> usize {
+        let props = crate::geometry::MassProperties::of_disks(disks, rho);
+        let centre = origin + crate::geometry::rotate(props.centre, angle);
+        let k = self.bodies.push(centre, angle, props.mass, props.inertia, material);
+        for &(x, r) in disks {
+            self.disks.push(k, x - props.centre, r, &self.bodies);
+        }
+        self.broad.invalidate();
+        k
+    }
+
+    /// Adds a wall segment [p0, p1] on a kinematic body of its own (at rest until its velocity is
+    /// set). Returns the segment index.
+    pub fn add_wall(&mut self, p0: Vec2, p1: Vec2, material: u8) -> usize {
+        let mid = 0.5 * (p0 + p1);
+        let k = self.bodies.push(mid, 0.0, 0.0, 0.0, material);
+        self.broad.invalidate();
+        self.segments.push(k, p0 - mid, p1 - mid)
+    }
+
+    /// Takes segment `s` out of contact detection (a gate removed at once).
+    pub fn remove_segment(&mut self, s: usize) {
+        self.segments.active[s] = false;
+        self.broad.invalidate();
+    }
+
+    /// Smallest gap over the current contacts (m); +∞ without contacts.
+    pub fn min_gap(&self) -> f64 {
+        self.contacts.iter().map(|c| c.gap).fold(f64::INFINITY, f64::min)
     }
 }
