@@ -9,3 +9,7 @@
 pub mod dynamics;
 pub mod geometry;
 pub mod pipeline;
+pub mod measure;
+pub mod output;
+pub mod run;
+pub mod scene;

@@ -4,4 +4,4 @@ mod broad_phase;
 mod world;
 
 pub use broad_phase::{BroadPhase, Candidate};
-pub use world::{FrictionTable, StepStats, World, WorldSettings};
+pub use world::{FrictionTable, RestCriterion, StepStats, World, WorldSettings};

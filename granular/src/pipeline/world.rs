@@ -257,3 +257,40 @@ impl World {
         self.contacts.iter().map(|c| c.gap).fold(f64::INFINITY, f64::min)
     }
 }
+
+/// When a run of steps stops ([`World::advance_until_rest`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RestCriterion {
+    /// Control step (s).
+    pub dt: f64,
+    /// At rest when the kinetic energy per unit mass is below this (J/kg)…
+    pub rest_energy: f64,
+    /// …after at least this long (s)…
+    pub min_duration: f64,
+    /// …or stop anyway after this long (s).
+    pub max_duration: f64,
+}
+
+impl World {
+    /// Kinetic energy per unit mass of the grains (J/kg).
+    pub fn specific_kinetic_energy(&self) -> f64 {
+        self.bodies.kinetic_energy() / self.bodies.dynamic_mass().max(f64::MIN_POSITIVE)
+    }
+
+    /// Advances in control steps until at rest or out of time, calling `on_step` after each step
+    /// (an error from it stops the run). Returns whether rest was reached.
+    pub fn advance_until_rest<E>(&mut self, c: &RestCriterion, mut on_step: impl FnMut(&World) -> Result<(), E>) -> Result<bool, E> {
+        let start = self.time;
+        loop {
+            self.advance(c.dt);
+            on_step(self)?;
+            let elapsed = self.time - start;
+            if elapsed >= c.min_duration && self.specific_kinetic_energy() < c.rest_energy {
+                return Ok(true);
+            }
+            if elapsed >= c.max_duration - 0.5 * c.dt {
+                return Ok(false);
+            }
+        }
+    }
+}
