@@ -87,6 +87,7 @@ pub fn run(loaded: &LoadedScene, options: &RunOptions) -> Result<Summary, RunErr
     };
     vtk.write_frame(world)?;
     let mut summary = summarise(loaded, world, &initial, status, steps, prepared.preparation_seconds, collapse_seconds);
+    summary.preparation = prepared.stages.clone();
     summary.set_mobility(&Mobility::measure(world, prepared.r_i, link_gap(world)));
     let text = serde_json::to_string_pretty(&summary).expect("a summary always serialises");
     write_file(&out.join("summary.json"), text.as_bytes())?;
@@ -152,6 +153,7 @@ fn summarise(loaded: &LoadedScene, world: &World, initial: &Initial, status: Str
         steps,
         sub_steps: world.stats.sub_steps,
         wall_seconds: WallSeconds { preparation, collapse },
+        preparation: Vec::new(),
         solver: SolverFigures {
             method: format!("{:?}", scene.solver.method).to_lowercase(),
             tolerance: scene.solver.tolerance,

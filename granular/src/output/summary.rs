@@ -29,6 +29,8 @@ pub struct Summary {
     pub steps: u64,
     pub sub_steps: u64,
     pub wall_seconds: WallSeconds,
+    /// Settling stages of the column preparation (empty for a packing read from a file).
+    pub preparation: Vec<crate::scene::PreparationStage>,
     pub solver: SolverFigures,
     pub orientation: Orientations,
 }

@@ -18,8 +18,9 @@ pub struct Prepared {
     pub gate: usize,
     /// Initial column width R_i (m).
     pub r_i: f64,
-    /// Wall seconds spent preparing the column (0 for a packing read from a file).
+    /// Wall seconds spent preparing the column (0 for a packing read from a file), and its stages.
     pub preparation_seconds: f64,
+    pub stages: Vec<super::PreparationStage>,
 }
 
 /// World settings and friction table of a scene; `max_radius` fills the default alert distance.
@@ -65,9 +66,9 @@ pub fn build_world(loaded: &LoadedScene, progress: &mut dyn FnMut(&str, &World))
     let scene_path = loaded.source.clone().unwrap_or_else(|| loaded.name().into());
     if let Some(column) = &scene.column {
         let start = std::time::Instant::now();
-        let packing = super::prepare_column(scene, column, &scene_path, progress)?;
+        let (packing, stages) = super::prepare_column(scene, column, &scene_path, progress)?;
         let (world, gate) = world_from_packing(scene, &packing, column.width, scene.domain.height);
-        return Ok(Prepared { world, gate, r_i: column.width, preparation_seconds: start.elapsed().as_secs_f64() });
+        return Ok(Prepared { world, gate, r_i: column.width, preparation_seconds: start.elapsed().as_secs_f64(), stages });
     }
     let source = scene.packing.as_ref().expect("validated: a scene has a column or a packing");
     let file = loaded.resolve(&source.file);
@@ -76,7 +77,7 @@ pub fn build_world(loaded: &LoadedScene, progress: &mut dyn FnMut(&str, &World))
     let right_edge = packing.grains.iter().flat_map(|g| g.world_disks().map(|(x, r)| x.x + r).collect::<Vec<_>>()).fold(0.0, f64::max);
     let r_i = source.width.unwrap_or(right_edge);
     let (world, gate) = world_from_packing(scene, &packing, right_edge, scene.domain.height);
-    Ok(Prepared { world, gate, r_i, preparation_seconds: 0.0 })
+    Ok(Prepared { world, gate, r_i, preparation_seconds: 0.0, stages: Vec::new() })
 }
 
 /// Every disk inside the box, and no two grains overlapping by more than the solver tolerance.

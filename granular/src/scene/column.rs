@@ -11,15 +11,27 @@ use crate::pipeline::{RestCriterion, World};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
+use serde::Serialize;
 use std::f64::consts::PI;
 use std::path::Path;
 
 /// Attempts to place one grain before random sequential addition gives up.
 const RSA_ATTEMPTS: usize = 20_000;
 
+/// One settling stage of a column preparation.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PreparationStage {
+    pub stage: String,
+    /// Simulated time (s), sub-steps, and whether the stage ended at rest (else out of time).
+    pub simulated_time: f64,
+    pub sub_steps: u64,
+    pub at_rest: bool,
+    pub grains: usize,
+}
+
 /// Prepares the settled column of `column` (deterministic for a given seed) and returns it as a
-/// packing at rest (velocities set to zero), grains ordered bottom to top.
-pub fn prepare_column(scene: &Scene, column: &Column, path: &Path, progress: &mut dyn FnMut(&str, &World)) -> Result<Packing, SceneError> {
+/// packing at rest (velocities set to zero), grains ordered bottom to top, with its stages.
+pub fn prepare_column(scene: &Scene, column: &Column, path: &Path, progress: &mut dyn FnMut(&str, &World)) -> Result<(Packing, Vec<PreparationStage>), SceneError> {
     let mut rng = ChaCha8Rng::seed_from_u64(column.seed);
     let height = column.aspect_ratio * column.width;
     let (grains, top) = random_sequential_addition(column, height, &mut rng, path)?;
@@ -31,14 +43,18 @@ pub fn prepare_column(scene: &Scene, column: &Column, path: &Path, progress: &mu
         min_duration: scene.time.min_time,
         max_duration: column.preparation.max_settle_time,
     };
+    let mut stages = Vec::new();
     let mut settle = |packing: &Packing, stage: &str, frozen: bool| -> Packing {
         let (mut world, _) = world_from_packing(scene, packing, column.width, walls);
         world.bodies.set_rotation_frozen(frozen);
-        let _ = world.advance_until_rest(&criterion, |w| -> Result<(), ()> {
-            progress(stage, w);
-            Ok(())
-        });
+        let at_rest = world
+            .advance_until_rest(&criterion, |w| -> Result<(), std::convert::Infallible> {
+                progress(stage, w);
+                Ok(())
+            })
+            .unwrap_or_else(|never| match never {});
         world.bodies.set_rotation_frozen(false);
+        stages.push(PreparationStage { stage: stage.into(), simulated_time: world.time, sub_steps: world.stats.sub_steps, at_rest, grains: packing.grains.len() });
         Packing::from_world(&world)
     };
     packing = settle(&packing, "fall", column.preparation.freeze_rotations);
@@ -52,7 +68,7 @@ pub fn prepare_column(scene: &Scene, column: &Column, path: &Path, progress: &mu
         g.angular_velocity = 0.0;
     }
     packing.grains.sort_by(|a, b| a.position[1].total_cmp(&b.position[1]));
-    Ok(packing)
+    Ok((packing, stages))
 }
 
 /// Number of grains to drop so that the settled column overfills the height `height` at the

@@ -8,7 +8,7 @@ mod error;
 mod schema;
 
 pub use build::{build_world, Prepared};
-pub use column::prepare_column;
+pub use column::{prepare_column, PreparationStage};
 pub use error::SceneError;
 pub use schema::*;
 
