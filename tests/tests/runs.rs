@@ -195,9 +195,6 @@ fn assert_same_grains(a: &Value, b: &Value, tol: f64) {
 }
 
 #[test]
-#[ignore = "product bug: packing.json does not round-trip exactly; a run started from a packing \
-            writes it back with some floats changed in the last digit (1 ulp), because serde_json \
-            is used without its `float_roundtrip` feature"]
 fn packing_json_round_trips_exactly() {
     let dir = TempDir::new("packing_roundtrip");
     let out_a = dir.join("a");

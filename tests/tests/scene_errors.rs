@@ -77,9 +77,6 @@ fn malformed_toml_names_the_file() {
 }
 
 #[test]
-#[ignore = "product bug: a TOML syntax error is reported without its line and column, with key \
-            path `.` and on two lines (`key `.`: invalid table header` then `expected `.`, `]``), \
-            because Scene::parse keeps only toml's message() and drops its span"]
 fn malformed_toml_reports_the_line() {
     let text = replace_once(&tiny_column_text(), "[box]", "[box");
     let line = text.lines().position(|l| l == "[box").expect("the broken header") + 1;
