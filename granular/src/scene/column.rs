@@ -44,11 +44,11 @@ pub fn prepare_column(scene: &Scene, column: &Column, path: &Path, progress: &mu
         max_duration: column.preparation.max_settle_time,
     };
     let mut stages = Vec::new();
-    let mut settle = |packing: &Packing, stage: &str, frozen: bool| -> Packing {
+    let mut settle = |packing: &Packing, stage: &str, frozen: bool, rest_energy: f64| -> Packing {
         let (mut world, _) = world_from_packing(scene, packing, column.width, walls);
         world.bodies.set_rotation_frozen(frozen);
         let at_rest = world
-            .advance_until_rest(&criterion, |w| -> Result<(), std::convert::Infallible> {
+            .advance_until_rest(&RestCriterion { rest_energy, ..criterion }, |w| -> Result<(), std::convert::Infallible> {
                 progress(stage, w);
                 Ok(())
             })
@@ -57,12 +57,11 @@ pub fn prepare_column(scene: &Scene, column: &Column, path: &Path, progress: &mu
         stages.push(PreparationStage { stage: stage.into(), simulated_time: world.time, sub_steps: world.stats.sub_steps, at_rest, grains: packing.grains.len() });
         Packing::from_world(&world)
     };
-    packing = settle(&packing, "fall", column.preparation.freeze_rotations);
-    if column.preparation.freeze_rotations {
-        packing = settle(&packing, "release", false);
-    }
+    let rest = scene.time.rest_energy;
+    packing = settle(&packing, "fall", column.preparation.freeze_rotations, column.preparation.fall_energy.max(rest));
+    packing = settle(&packing, "release", false, rest);
     packing.grains.retain(|g| g.position[1] <= height);
-    packing = settle(&packing, "settle", false);
+    packing = settle(&packing, "settle", false, rest);
     for g in &mut packing.grains {
         g.velocity = [0.0, 0.0];
         g.angular_velocity = 0.0;

@@ -155,13 +155,16 @@ pub struct Preparation {
     pub fill_fraction: f64,
     /// Keep the drawn orientations during the fall (rotations released afterwards).
     pub freeze_rotations: bool,
+    /// The fall ends once the kinetic energy per unit mass is below this (J/kg): the grains have
+    /// landed. The later stages settle to `time.rest_energy`.
+    pub fall_energy: f64,
     /// Each settling stage ends at rest (see `time.rest_energy`) or after this time (s).
     pub max_settle_time: f64,
 }
 
 impl Default for Preparation {
     fn default() -> Self {
-        Self { loose_fraction: 0.4, fill_fraction: 0.75, freeze_rotations: true, max_settle_time: 3.0 }
+        Self { loose_fraction: 0.4, fill_fraction: 0.75, freeze_rotations: true, fall_energy: 1e-3, max_settle_time: 3.0 }
     }
 }
 
@@ -285,6 +288,7 @@ impl Column {
         check(path, "column.preparation.loose_fraction", p.loose_fraction, p.loose_fraction > 0.0 && p.loose_fraction <= 0.55, "an area fraction in (0, 0.55] reachable by random sequential addition")?;
         check(path, "column.preparation.fill_fraction", p.fill_fraction, p.fill_fraction > 0.0 && p.fill_fraction < 0.91, "an area fraction in (0, 0.91)")?;
         positive("column.preparation.max_settle_time", p.max_settle_time)?;
+        positive("column.preparation.fall_energy", p.fall_energy)?;
         let longest = self.grains.iter().map(|g| g.disks).max().unwrap_or(1) as f64 * self.disk_diameter * (1.0 + self.polydispersity);
         check(path, "column.width", self.width, self.width >= 2.0 * longest, &format!("a width of at least two grain lengths ({:.4} m)", 2.0 * longest) as &str)?;
         check(path, "column.width", self.width, self.width < domain.width, &format!("a column narrower than the box (box.width = {} m)", domain.width) as &str)?;
