@@ -1,3 +1,9 @@
 //! Grainflow's fluid solver: unresolved volume-averaged Navier–Stokes with P1–P1 finite
-//! elements stabilised by PSPG/SUPG/LSIC (DESIGN.md §3). Implemented in issue 3; the crate
-//! exists so that the workspace has its final shape, and depends only on `schemas`.
+//! elements stabilised by PSPG/SUPG/LSIC (DESIGN.md §3). Depends only on `schemas`.
+
+pub mod mesh;
+pub mod dual;
+pub mod element;
+pub mod system;
+pub mod boundary;
+pub mod solver;

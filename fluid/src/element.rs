@@ -1,0 +1,164 @@
+//! Element residual of the stabilised P1–P1 volume-averaged Navier–Stokes equations
+//! (DESIGN.md §3; Coppin et al. 2022 eqs. 1–2), written once on dual numbers so that its
+//! derivatives give the exact element Jacobian.
+//!
+//! Unknowns per node: superficial velocity v = φ u (m/s) and pressure p (Pa). With u = v/φ the
+//! interstitial velocity (interpolated from nodal v_i/φ_i), the residuals are, for test functions
+//! (w, q) and backward Euler in time:
+//!   R_w = ∫ w·ρ(v − vⁿ)/Δt + ∫ w·ρ ∇·(v ⊗ u) + ∫ 2ηφ d(u) : ∇w − ∫ p ∇·w − ∫ w·(f + φρg)
+//!         + ∫_Γopen w·(p₀ n − ηφ (∇u)ᵀn)
+//!         + ∫ τ (u·∇w)·r_M + ∫ ρ τ_c (∇·w)(∇·v + ∂φ/∂t)                       [SUPG, LSIC]
+//!   R_q = ∫ q (∂φ/∂t + ∇·v) + ∫ (τ/ρ) ∇q·r_M                                      [PSPG]
+//! with the strong momentum residual r_M = ρ(v − vⁿ)/Δt + ρ∇·(v ⊗ u) − 2η d(u)∇φ + ∇p − f − φρg
+//! (the second derivatives of P1 fields vanish), ∂φ/∂t = (φ − φⁿ)/Δt, and the element parameters
+//! τ = [(2/Δt)² + (2|u|/h)² + (4ν/h²)²]^(−1/2), τ_c = |u| h min(½, |u| h / (6ν)), ν = η/ρ,
+//! h the diameter of the disc of the triangle's area.
+
+use crate::dual::Dual;
+
+/// Unknowns of one element: (v_x, v_y, p) at each of its three nodes, index 3 i + c.
+pub const DOFS: usize = 9;
+pub type D = Dual<DOFS>;
+
+/// Fluid properties and step settings shared by all elements.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Physics {
+    /// Density (kg/m³) and dynamic viscosity (Pa·s).
+    pub rho: f64,
+    pub eta: f64,
+    /// Gravitational acceleration (m/s²).
+    pub gravity: [f64; 2],
+    /// Time step (s); `f64::INFINITY` drops the time derivatives (steady Stokes/Navier–Stokes).
+    pub dt: f64,
+    /// Advection on (Navier–Stokes) or off (Stokes).
+    pub advection: bool,
+}
+
+/// Geometry and known nodal fields of one triangle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ElementData {
+    /// Gradients of the three shape functions (1/m).
+    pub grad: [[f64; 2]; 3],
+    pub area: f64,
+    /// Porosity now and at the previous step.
+    pub phi: [f64; 3],
+    pub phi_old: [f64; 3],
+    /// Superficial velocity at the previous step (m/s).
+    pub v_old: [[f64; 2]; 3],
+    /// External force density on the fluid (N/m³), e.g. the particles' reaction.
+    pub force: [[f64; 2]; 3],
+    /// Per local edge k (nodes k, k+1): its outward normal times its length if it lies on an open
+    /// boundary, else zero.
+    pub open_edges: [[f64; 2]; 3],
+}
+
+/// Barycentric coordinates of the 3-point rule exact for quadratics (weights A/3).
+const QUADRATURE: [[f64; 3]; 3] = [[2.0 / 3.0, 1.0 / 6.0, 1.0 / 6.0], [1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0], [1.0 / 6.0, 1.0 / 6.0, 2.0 / 3.0]];
+
+/// The element residual R_e(x) for the element unknowns `x` (dual numbers: the derivatives come
+/// along).
+pub fn residual(e: &ElementData, k: &Physics, x: &[D; DOFS]) -> [D; DOFS] {
+    let c = D::constant;
+    let v = |i: usize, d: usize| x[3 * i + d];
+    let p = |i: usize| x[3 * i + 2];
+    let inv_dt = if k.dt.is_finite() { 1.0 / k.dt } else { 0.0 };
+    let nu = k.eta / k.rho;
+    let h = 2.0 * (e.area / std::f64::consts::PI).sqrt();
+    // Nodal interstitial velocity u_i = v_i / φ_i; its (constant) gradient and divergence.
+    let u: [[D; 2]; 3] = std::array::from_fn(|i| [v(i, 0) * (1.0 / e.phi[i]), v(i, 1) * (1.0 / e.phi[i])]);
+    let grad_of = |f: &dyn Fn(usize) -> D| -> [D; 2] {
+        let mut g = [D::ZERO; 2];
+        for i in 0..3 {
+            g[0] += f(i) * e.grad[i][0];
+            g[1] += f(i) * e.grad[i][1];
+        }
+        g
+    };
+    let grad_u = [grad_of(&|i| u[i][0]), grad_of(&|i| u[i][1])]; // grad_u[a][b] = ∂u_a/∂x_b
+    let grad_v = [grad_of(&|i| v(i, 0)), grad_of(&|i| v(i, 1))];
+    let grad_p = grad_of(&|i| p(i));
+    let div_u = grad_u[0][0] + grad_u[1][1];
+    let div_v = grad_v[0][0] + grad_v[1][1];
+    let grad_phi = (0..3).fold([0.0; 2], |g, i| [g[0] + e.phi[i] * e.grad[i][0], g[1] + e.phi[i] * e.grad[i][1]]);
+    // d(u) = ½ (∇u + ∇uᵀ)
+    let strain = [[grad_u[0][0], (grad_u[0][1] + grad_u[1][0]).scale(0.5)], [(grad_u[0][1] + grad_u[1][0]).scale(0.5), grad_u[1][1]]];
+    let phi_mean = (e.phi[0] + e.phi[1] + e.phi[2]) / 3.0;
+    let dphi_dt_mean = (0..3).map(|i| e.phi[i] - e.phi_old[i]).sum::<f64>() / 3.0 * inv_dt;
+
+    let mut r = [D::ZERO; DOFS];
+    // Element-constant terms: viscous stress, pressure, LSIC (τ_c at the centroid).
+    let u_centroid = [(u[0][0] + u[1][0] + u[2][0]).scale(1.0 / 3.0), (u[0][1] + u[1][1] + u[2][1]).scale(1.0 / 3.0)];
+    let speed_c = (u_centroid[0] * u_centroid[0] + u_centroid[1] * u_centroid[1]).sqrt();
+    let tau_c = if k.advection { speed_c.scale(h) * (speed_c.scale(h / (6.0 * nu))).min(c(0.5)) } else { D::ZERO };
+    let continuity = div_v + dphi_dt_mean;
+    let p_mean = (p(0) + p(1) + p(2)).scale(1.0 / 3.0);
+    for i in 0..3 {
+        let gw = e.grad[i];
+        for a in 0..2 {
+            // 2ηφ d(u) : ∇w, with ∫ φ = A φ̄ (φ is P1 and the rest constant).
+            let viscous = (strain[a][0] * gw[0] + strain[a][1] * gw[1]).scale(2.0 * k.eta * phi_mean);
+            let pressure = p_mean * (-gw[a]);
+            let lsic = tau_c * continuity * (k.rho * gw[a]);
+            r[3 * i + a] += (viscous + pressure + lsic).scale(e.area);
+        }
+    }
+    // Open boundaries: −∫_Γ ηφ (∇u)ᵀn · w ds turns the natural condition of the stress form,
+    // (2ηφ d(u) − p I) n = −p₀ n, into the do-nothing condition (ηφ ∇u − p I) n = −p₀ n, which
+    // fully developed (e.g. Poiseuille) outflow satisfies.
+    for (edge, ln) in e.open_edges.iter().enumerate() {
+        if ln[0] == 0.0 && ln[1] == 0.0 {
+            continue;
+        }
+        let (i, j) = (edge, (edge + 1) % 3);
+        let phi_edge = 0.5 * (e.phi[i] + e.phi[j]);
+        for a in 0..2 {
+            let t = (grad_u[0][a] * ln[0] + grad_u[1][a] * ln[1]).scale(k.eta * phi_edge * 0.5);
+            r[3 * i + a] += -t;
+            r[3 * j + a] += -t;
+        }
+    }
+    // Quadrature-point terms.
+    for bary in QUADRATURE {
+        let w = e.area / 3.0;
+        let interp = |vals: [D; 3]| vals[0] * bary[0] + vals[1] * bary[1] + vals[2] * bary[2];
+        let interp_f = |vals: [f64; 3]| vals[0] * bary[0] + vals[1] * bary[1] + vals[2] * bary[2];
+        let uq = [interp([u[0][0], u[1][0], u[2][0]]), interp([u[0][1], u[1][1], u[2][1]])];
+        let vq = [interp([v(0, 0), v(1, 0), v(2, 0)]), interp([v(0, 1), v(1, 1), v(2, 1)])];
+        let phi_q = interp_f(e.phi);
+        let dphi_dt = (interp_f(e.phi) - interp_f(e.phi_old)) * inv_dt;
+        let mut strong = [D::ZERO; 2];
+        for a in 0..2 {
+            let v_old = interp_f([e.v_old[0][a], e.v_old[1][a], e.v_old[2][a]]);
+            let f = interp_f([e.force[0][a], e.force[1][a], e.force[2][a]]);
+            // Time derivative, advection and body forces: the Galerkin terms integrated here.
+            let mut local = (vq[a] + (-v_old)).scale(k.rho * inv_dt);
+            if k.advection {
+                // ∇·(v ⊗ u)_a = (u·∇) v_a + v_a ∇·u
+                local += (uq[0] * grad_v[a][0] + uq[1] * grad_v[a][1] + vq[a] * div_u).scale(k.rho);
+            }
+            local = local + c(-(f + phi_q * k.rho * k.gravity[a]));
+            for i in 0..3 {
+                r[3 * i + a] += local.scale(w * bary[i]);
+            }
+            let viscous = (strain[a][0] * grad_phi[0] + strain[a][1] * grad_phi[1]).scale(2.0 * k.eta);
+            strong[a] = local + (-viscous) + grad_p[a];
+        }
+        let speed = (uq[0] * uq[0] + uq[1] * uq[1]).sqrt();
+        let advective = if k.advection { (speed.scale(2.0 / h)) * (speed.scale(2.0 / h)) } else { D::ZERO };
+        let tau = (advective + ((2.0 * inv_dt).powi(2) + (4.0 * nu / (h * h)).powi(2))).sqrt().recip();
+        for i in 0..3 {
+            let gw = e.grad[i];
+            // SUPG: τ (u·∇w) · r_M
+            if k.advection {
+                let u_grad_w = uq[0] * gw[0] + uq[1] * gw[1];
+                for a in 0..2 {
+                    r[3 * i + a] += (tau * u_grad_w * strong[a]).scale(w);
+                }
+            }
+            // Continuity with PSPG: q (∂φ/∂t + ∇·v) + (τ/ρ) ∇q · r_M
+            let pspg = (strong[0] * gw[0] + strong[1] * gw[1]) * tau.scale(1.0 / k.rho);
+            r[3 * i + 2] += ((div_v + dphi_dt).scale(bary[i]) + pspg).scale(w);
+        }
+    }
+    r
+}

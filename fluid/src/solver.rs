@@ -1,0 +1,210 @@
+//! The fluid participant: `initialize → advance(dt) → finalize` around backward-Euler steps
+//! solved by Newton's method with the exact Jacobian.
+
+use crate::boundary::{BoundaryCondition, BoundaryError, Constraints};
+use crate::element::{ElementData, Physics};
+use crate::mesh::Mesh;
+use crate::system::{dof, LinearError, System};
+use std::time::Instant;
+
+/// Newton iterations per time step: one (the linearised, cheap variant) or until the residual
+/// falls below `tolerance` (relative to the first residual of the step, or absolute below
+/// `absolute`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NewtonSettings {
+    pub max_iterations: usize,
+    pub tolerance: f64,
+    pub absolute: f64,
+}
+
+/// What one time step did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepReport {
+    pub newton_iterations: usize,
+    /// ‖R‖₂ before the first and after the last Newton update.
+    pub initial_residual: f64,
+    pub final_residual: f64,
+    pub converged: bool,
+    pub assembly_seconds: f64,
+    pub solve_seconds: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum FluidError {
+    #[error(transparent)]
+    Boundary(#[from] BoundaryError),
+    #[error(transparent)]
+    Linear(#[from] LinearError),
+    #[error("mesh: boundary edge {0} belongs to no triangle")]
+    DanglingEdge(usize),
+    #[error("porosity at node {node} is {value}: expected 0 < φ ≤ 1")]
+    Porosity { node: usize, value: f64 },
+    #[error("the Newton iteration produced a non-finite state at t = {time} s")]
+    NonFinite { time: f64 },
+}
+
+/// State and set-up of the fluid solver. All state is plain data: velocity v (superficial),
+/// pressure p, porosity φ (now and at the previous step), the external force density.
+pub struct Fluid {
+    pub mesh: Mesh,
+    pub physics: Physics,
+    pub newton: NewtonSettings,
+    constraints: Constraints,
+    system: System,
+    geometry: Vec<([[f64; 2]; 3], f64)>,
+    /// Per triangle, outward normal × length of its edges on open boundaries.
+    open_edges: Vec<[[f64; 2]; 3]>,
+    /// Unknowns (v_x, v_y, p) per node, then the mean-pressure multiplier if any.
+    pub x: Vec<f64>,
+    pub phi: Vec<f64>,
+    pub phi_old: Vec<f64>,
+    /// External force density on the fluid per node (N/m³).
+    pub force: Vec<[f64; 2]>,
+    pub time: f64,
+    pub steps: u64,
+}
+
+impl Fluid {
+    /// Sets up the solver on `mesh` with the boundary conditions, at rest, with φ = 1.
+    pub fn initialize(mut mesh: Mesh, physics: Physics, newton: NewtonSettings, conditions: &[BoundaryCondition]) -> Result<Self, FluidError> {
+        mesh.orient_boundary_edges().map_err(FluidError::DanglingEdge)?;
+        let constraints = Constraints::new(&mesh, conditions)?;
+        let system = System::new(&mesh, !constraints.pressure_level_fixed);
+        let geometry = (0..mesh.triangles.len()).map(|e| shape_gradients(&mesh, e)).collect();
+        let open_edges = open_edges(&mesh, &constraints.open_boundaries);
+        let n = mesh.nodes.len();
+        let mut x = vec![0.0; system.n_dofs];
+        for (i, &f) in constraints.fixed.iter().enumerate() {
+            if f {
+                x[i] = constraints.value[i];
+            }
+        }
+        Ok(Self { mesh, physics, newton, constraints, system, geometry, open_edges, x, phi: vec![1.0; n], phi_old: vec![1.0; n], force: vec![[0.0; 2]; n], time: 0.0, steps: 0 })
+    }
+
+    /// Sets the porosity for the next step (the current one becomes φⁿ).
+    pub fn set_porosity(&mut self, phi: &[f64]) -> Result<(), FluidError> {
+        if let Some((node, &value)) = phi.iter().enumerate().find(|(_, &v)| !(v > 0.0 && v <= 1.0)) {
+            return Err(FluidError::Porosity { node, value });
+        }
+        self.phi_old.clone_from(&self.phi);
+        self.phi.copy_from_slice(phi);
+        Ok(())
+    }
+
+    /// Superficial velocity of node `n`.
+    pub fn velocity(&self, n: usize) -> [f64; 2] {
+        [self.x[dof(n, 0)], self.x[dof(n, 1)]]
+    }
+
+    pub fn pressure(&self, n: usize) -> f64 {
+        self.x[dof(n, 2)]
+    }
+
+    /// One backward-Euler step of length `dt` (`f64::INFINITY`: a steady solve).
+    pub fn advance(&mut self, dt: f64) -> Result<StepReport, FluidError> {
+        let physics = Physics { dt, ..self.physics };
+        let n = self.mesh.nodes.len();
+        let v_old: Vec<[f64; 2]> = (0..n).map(|m| self.velocity(m)).collect();
+        let data: Vec<ElementData> = self
+            .mesh
+            .triangles
+            .iter()
+            .zip(&self.geometry)
+            .zip(&self.open_edges)
+            .map(|((t, &(grad, area)), &open_edges)| {
+                let at = |f: &dyn Fn(usize) -> f64| t.map(|i| f(i as usize));
+                ElementData {
+                    grad,
+                    area,
+                    phi: at(&|i| self.phi[i]),
+                    phi_old: at(&|i| self.phi_old[i]),
+                    v_old: t.map(|i| v_old[i as usize]),
+                    force: t.map(|i| self.force[i as usize]),
+                    open_edges,
+                }
+            })
+            .collect();
+        let mut report = StepReport::default();
+        loop {
+            let start = Instant::now();
+            self.system.assemble(&self.mesh, &data, &physics, &self.x, &self.constraints.fixed, &self.constraints.value);
+            self.add_traction();
+            report.assembly_seconds += start.elapsed().as_secs_f64();
+            let norm = l2(&self.system.residual);
+            if report.newton_iterations == 0 {
+                report.initial_residual = norm;
+            }
+            report.final_residual = norm;
+            let done = norm <= self.newton.absolute || (report.newton_iterations > 0 && norm <= self.newton.tolerance * report.initial_residual);
+            if done || report.newton_iterations >= self.newton.max_iterations {
+                report.converged = done;
+                break;
+            }
+            let start = Instant::now();
+            self.system.solve()?;
+            report.solve_seconds += start.elapsed().as_secs_f64();
+            for (xi, dx) in self.x.iter_mut().zip(&self.system.residual) {
+                *xi += dx;
+            }
+            report.newton_iterations += 1;
+            if !self.x.iter().all(|v| v.is_finite()) {
+                return Err(FluidError::NonFinite { time: self.time });
+            }
+        }
+        self.phi_old.clone_from(&self.phi);
+        if dt.is_finite() {
+            self.time += dt;
+        }
+        self.steps += 1;
+        Ok(report)
+    }
+
+    /// Open boundaries: R_w += ∫_Γ p₀ (w·n) ds.
+    fn add_traction(&mut self) {
+        for (m, t) in self.constraints.traction.iter().enumerate() {
+            for c in 0..2 {
+                if !self.constraints.fixed[dof(m, c)] {
+                    self.system.residual[dof(m, c)] += t[c];
+                }
+            }
+        }
+    }
+}
+
+/// Outward normal × length of every triangle edge lying on one of the `open` boundaries.
+fn open_edges(mesh: &Mesh, open: &[u32]) -> Vec<[[f64; 2]; 3]> {
+    let mut on_open = std::collections::HashSet::new();
+    for e in mesh.boundary_edges.iter().filter(|e| open.contains(&e.boundary)) {
+        on_open.insert((e.nodes[0], e.nodes[1]));
+    }
+    mesh.triangles
+        .iter()
+        .map(|t| {
+            std::array::from_fn(|k| {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                if on_open.contains(&(a, b)) {
+                    let (p, q) = (mesh.nodes[a as usize], mesh.nodes[b as usize]);
+                    [q[1] - p[1], p[0] - q[0]]
+                } else {
+                    [0.0, 0.0]
+                }
+            })
+        })
+        .collect()
+}
+
+fn l2(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// ∇N_i of triangle `e` and its area: ∇N_i = (y_j − y_k, x_k − x_j) / (2A).
+fn shape_gradients(mesh: &Mesh, e: usize) -> ([[f64; 2]; 3], f64) {
+    let p = mesh.triangles[e].map(|i| mesh.nodes[i as usize]);
+    let area = mesh.area(e);
+    let grad = std::array::from_fn(|i| {
+        let (j, k) = ((i + 1) % 3, (i + 2) % 3);
+        [(p[j][1] - p[k][1]) / (2.0 * area), (p[k][0] - p[j][0]) / (2.0 * area)]
+    });
+    (grad, area)
+}
