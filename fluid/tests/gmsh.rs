@@ -285,18 +285,20 @@ fn gmsh_ascii_and_binary_files_agree() {
     for (a, b) in ascii.nodes.iter().zip(&binary.nodes) {
         assert!((a[0] - b[0]).abs() <= 1e-15 && (a[1] - b[1]).abs() <= 1e-15, "{a:?} != {b:?}");
     }
-    // The binary writer of these tests writes what gmsh writes, up to those coordinates.
+    // The binary writer of these tests writes what gmsh writes, up to the coordinates (in $Entities
+    // and $Nodes): same layout, and the same bytes elsewhere.
     let ours = to_binary(&text("hole_ascii.msh"), 8, false);
     let theirs = std::fs::read(mesh_file("hole_binary.msh")).expect("readable");
     assert_eq!(ours.len(), theirs.len());
-    let nodes = |file: &[u8]| {
+    let markers = |file: &[u8]| {
         let find = |marker: &[u8]| file.windows(marker.len()).position(|w| w == marker).expect("section");
-        (find(b"$Nodes\n"), find(b"$EndNodes\n"))
+        [find(b"$Entities\n"), find(b"$EndEntities\n"), find(b"$Nodes\n"), find(b"$EndNodes\n")]
     };
-    let (start, end) = nodes(&ours);
-    assert_eq!((start, end), nodes(&theirs));
-    assert_eq!(ours[..start], theirs[..start]);
-    assert_eq!(ours[end..], theirs[end..]);
+    let [entities, end_entities, nodes, end_nodes] = markers(&ours);
+    assert_eq!(markers(&theirs), [entities, end_entities, nodes, end_nodes]);
+    for range in [0..entities, end_entities..nodes, end_nodes..ours.len()] {
+        assert!(ours[range.clone()] == theirs[range.clone()], "bytes {range:?} differ");
+    }
 }
 
 #[test]
@@ -485,7 +487,7 @@ fn other_inconsistencies_are_refused() {
     let loose = edit(&edit(&loose, "5 8 1 8\n", "6 9 1 9\n"), "$EndElements", "2 2 2 1\n9 2 6 3\n$EndElements");
     let (error, message) = failure("unassigned-surface.msh", loose.as_bytes());
     assert!(matches!(error, MeshError::UnassignedSurface { entity: 2, count: 1, .. }), "{message}");
-    assert_contains(&message, &["surface 2 holds 1 elements but belongs to no 2D physical group"]);
+    assert_contains(&message, &["surface 2 holds 1 element(s) but belongs to no 2D physical group"]);
 }
 
 #[test]
@@ -527,14 +529,14 @@ fn binary_syntax_errors_name_section_and_byte_offset() {
     let nodes = binary.windows(7).position(|w| w == b"$Nodes\n").expect("section") + 7;
     let (error, message) = failure("binary-truncated.msh", &binary[..nodes + 50]);
     assert!(matches!(error, MeshError::Syntax { .. }), "{message}");
-    assert_contains(&message, &["$Nodes section", &format!("byte offset {}", nodes + 44), "end of file (6 bytes left)"]);
+    assert_contains(&message, &["$Nodes section", &format!("byte offset {}", nodes + 44), "end of file (only 6 bytes left)"]);
 
     // The endianness check integer.
     let mut wrong = binary.clone();
     let check = wrong.windows(8).position(|w| w == b"4.1 1 8\n").expect("format line") + 8;
     wrong[check..check + 4].copy_from_slice(&7i32.to_le_bytes());
     let (_, message) = failure("binary-endianness.msh", &wrong);
-    assert_contains(&message, &["$MeshFormat section", "endianness check integer 1", "[07, 00, 00, 00]"]);
+    assert_contains(&message, &["$MeshFormat section", &format!("byte offset {check}"), "endianness check integer 1", "[07, 00, 00, 00]"]);
     let (_, message) = failure("binary-data-size.msh", &to_binary(&square, 8, false).replace_format("4.1 1 2\n"));
     assert_contains(&message, &["$MeshFormat section", "data size 4 or 8", "found 2"]);
 

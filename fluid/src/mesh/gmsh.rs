@@ -51,7 +51,7 @@ pub enum MeshError {
     UnsupportedElement { path: PathBuf, element: u64, element_type: i32, type_name: String, entity: String, expected: String },
     /// A meshed surface that belongs to no 2D physical group.
     #[error(
-        "{}: surface {entity} holds {count} elements but belongs to no 2D physical group; expected every meshed surface to be part of the fluid domain",
+        "{}: surface {entity} holds {count} element(s) but belongs to no 2D physical group; expected every meshed surface to be part of the fluid domain",
         path.display()
     )]
     UnassignedSurface { path: PathBuf, entity: i32, count: usize },
@@ -60,7 +60,7 @@ pub enum MeshError {
     UnknownNode { path: PathBuf, element: u64, node: u64 },
     /// A triangle of (nearly) zero area.
     #[error(
-        "{}: triangle element {element} is degenerate: |area| = {area:e}; expected at least 1e-12 h² = {threshold:e} (h = {h:e}, the mean edge length)",
+        "{}: triangle element {element} is degenerate: |area| = {area:.3e}; expected at least 1e-12 h² = {threshold:.3e} (h = {h:.3e}, the mean edge length)",
         path.display()
     )]
     DegenerateTriangle { path: PathBuf, element: u64, area: f64, h: f64, threshold: f64 },
@@ -180,15 +180,17 @@ impl<'a> Reader<'a> {
     }
 
     /// An ASCII number, whatever the file type (`$MeshFormat` and `$PhysicalNames` are ASCII).
-    fn ascii<T: std::str::FromStr>(&mut self, what: &str) -> Result<(usize, T), MeshError> {
+    /// On error, `what` and `kind` together say what was expected (joined only then: this runs
+    /// for every number of the file).
+    fn ascii<T: std::str::FromStr>(&mut self, what: &str, kind: &str) -> Result<(usize, T), MeshError> {
         let (pos, word) = self.word();
         match std::str::from_utf8(word).ok().and_then(|s| s.parse().ok()) {
             Some(value) => Ok((pos, value)),
-            None => Err(self.error(pos, what, show(word))),
+            None => Err(self.error(pos, format!("{what}{kind}"), show(word))),
         }
     }
 
-    fn bytes<const N: usize>(&mut self, what: &str) -> Result<[u8; N], MeshError> {
+    fn bytes<const N: usize>(&mut self, what: &str, kind: &str) -> Result<[u8; N], MeshError> {
         match self.data.get(self.pos..).and_then(|rest| rest.get(..N)) {
             Some(slice) => {
                 let mut bytes = [0; N];
@@ -196,29 +198,32 @@ impl<'a> Reader<'a> {
                 self.pos += N;
                 Ok(bytes)
             }
-            None => Err(self.error(self.pos, what, format!("end of file ({} bytes left)", self.data.len().saturating_sub(self.pos)))),
+            None => {
+                let left = self.data.len().saturating_sub(self.pos);
+                Err(self.error(self.pos, format!("{what}{kind}"), format!("end of file (only {left} bytes left)")))
+            }
         }
     }
 
     fn int(&mut self, what: &str) -> Result<i32, MeshError> {
-        let what = format!("{what} (an integer)");
+        const KIND: &str = " (an integer)";
         if !self.binary {
-            return Ok(self.ascii(&what)?.1);
+            return Ok(self.ascii(what, KIND)?.1);
         }
-        let bytes = self.bytes::<4>(&what)?;
+        let bytes = self.bytes::<4>(what, KIND)?;
         Ok(if self.big_endian { i32::from_be_bytes(bytes) } else { i32::from_le_bytes(bytes) })
     }
 
     fn size(&mut self, what: &str) -> Result<u64, MeshError> {
-        let what = format!("{what} (an unsigned integer)");
+        const KIND: &str = " (an unsigned integer)";
         if !self.binary {
-            return Ok(self.ascii(&what)?.1);
+            return Ok(self.ascii(what, KIND)?.1);
         }
         Ok(match (self.size_t, self.big_endian) {
-            (4, false) => u32::from_le_bytes(self.bytes(&what)?).into(),
-            (4, true) => u32::from_be_bytes(self.bytes(&what)?).into(),
-            (_, false) => u64::from_le_bytes(self.bytes(&what)?),
-            (_, true) => u64::from_be_bytes(self.bytes(&what)?),
+            (4, false) => u32::from_le_bytes(self.bytes(what, KIND)?).into(),
+            (4, true) => u32::from_be_bytes(self.bytes(what, KIND)?).into(),
+            (_, false) => u64::from_le_bytes(self.bytes(what, KIND)?),
+            (_, true) => u64::from_be_bytes(self.bytes(what, KIND)?),
         })
     }
 
@@ -230,17 +235,21 @@ impl<'a> Reader<'a> {
     }
 
     fn double(&mut self, what: &str) -> Result<f64, MeshError> {
-        let what = format!("{what} (a finite number)");
-        if self.binary {
+        const KIND: &str = " (a finite number)";
+        let (pos, value, word) = if self.binary {
             let pos = self.pos;
-            let bits = self.bytes::<8>(&what)?;
-            let value = f64::from_bits(if self.big_endian { u64::from_be_bytes(bits) } else { u64::from_le_bytes(bits) });
-            return if value.is_finite() { Ok(value) } else { Err(self.error(pos, what, value)) };
-        }
-        let (pos, word) = self.word();
-        match std::str::from_utf8(word).ok().and_then(|s| s.parse::<f64>().ok()) {
+            let bits = self.bytes::<8>(what, KIND)?;
+            (pos, Some(f64::from_bits(if self.big_endian { u64::from_be_bytes(bits) } else { u64::from_le_bytes(bits) })), None)
+        } else {
+            let (pos, word) = self.word();
+            (pos, std::str::from_utf8(word).ok().and_then(|s| s.parse::<f64>().ok()), Some(word))
+        };
+        match value {
             Some(value) if value.is_finite() => Ok(value),
-            _ => Err(self.error(pos, what, show(word))),
+            _ => {
+                let found = word.map_or_else(|| value.unwrap_or(f64::NAN).to_string(), show);
+                Err(self.error(pos, format!("{what}{KIND}"), found))
+            }
         }
     }
 
@@ -327,13 +336,15 @@ impl<'a> Reader<'a> {
         if version != b"4.1" {
             return Err(MeshError::Version { path: self.path.to_path_buf(), found: String::from_utf8_lossy(version).into_owned() });
         }
-        let (pos, file_type) = self.ascii::<i64>("the file type (0 for ASCII, 1 for binary)")?;
+        let (pos, file_type) = self.ascii::<i64>("the file type (0 for ASCII, 1 for binary)", "")?;
         let binary = match file_type {
             0 => false,
             1 => true,
             other => return Err(self.error(pos, "the file type 0 (ASCII) or 1 (binary)", other)),
         };
-        let (pos, data_size) = self.ascii::<i64>("the data size (an integer)")?;
+        // In a binary file, locations from here on are byte offsets.
+        self.binary = binary;
+        let (pos, data_size) = self.ascii::<i64>("the data size", " (an integer)")?;
         if binary {
             self.size_t = match data_size {
                 4 => 4,
@@ -342,7 +353,7 @@ impl<'a> Reader<'a> {
             };
             self.end_of_line()?;
             let pos = self.pos;
-            let bytes = self.bytes::<4>("the binary endianness check integer 1")?;
+            let bytes = self.bytes::<4>("the binary endianness check integer 1", "")?;
             self.big_endian = if i32::from_le_bytes(bytes) == 1 {
                 false
             } else if i32::from_be_bytes(bytes) == 1 {
@@ -351,18 +362,16 @@ impl<'a> Reader<'a> {
                 return Err(self.error(pos, "the binary endianness check integer 1", format!("the bytes {bytes:02x?}")));
             };
         }
-        self.expect("$EndMeshFormat")?;
-        self.binary = binary;
-        Ok(())
+        self.expect("$EndMeshFormat")
     }
 
     /// `$PhysicalNames` is ASCII even in binary files.
     fn physical_names(&mut self) -> Result<Vec<PhysicalName>, MeshError> {
-        let (_, count) = self.ascii::<usize>("the number of physical names (an unsigned integer)")?;
+        let (_, count) = self.ascii::<usize>("the number of physical names", " (an unsigned integer)")?;
         let mut names = Vec::new();
         for _ in 0..count {
-            let (_, dim) = self.ascii::<i32>("the dimension of a physical group (an integer)")?;
-            let (_, tag) = self.ascii::<i32>("the tag of a physical group (an integer)")?;
+            let (_, dim) = self.ascii::<i32>("the dimension of a physical group", " (an integer)")?;
+            let (_, tag) = self.ascii::<i32>("the tag of a physical group", " (an integer)")?;
             self.skip_whitespace();
             let start = self.pos;
             if self.data.get(start) != Some(&b'"') {
