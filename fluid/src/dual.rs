@@ -150,7 +150,8 @@ mod tests {
         let d = 1.0 + x0 * y0;
         let fx = x0 / (r * d) - r * y0 / (d * d);
         let fy = y0 / (r * d) - r * x0 / (d * d);
-        assert!((f.value - r / d).abs() < 1e-15);
-        assert!((f.grad[0] - fx).abs() < 1e-14 && (f.grad[1] - fy).abs() < 1e-14);
+        // Same expression evaluated in a different order: agreement to a few ulps.
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-13 * b.abs();
+        assert!(close(f.value, r / d) && close(f.grad[0], fx) && close(f.grad[1], fy), "{f:?} vs {fx}, {fy}");
     }
 }

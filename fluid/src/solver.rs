@@ -54,7 +54,7 @@ pub struct Fluid {
     geometry: Vec<([[f64; 2]; 3], f64)>,
     /// Per triangle, outward normal × length of its edges on open boundaries.
     open_edges: Vec<[[f64; 2]; 3]>,
-    /// Unknowns (v_x, v_y, p) per node, then the mean-pressure multiplier if any.
+    /// Unknowns (v_x, v_y, p) per node.
     pub x: Vec<f64>,
     pub phi: Vec<f64>,
     pub phi_old: Vec<f64>,
@@ -68,8 +68,14 @@ impl Fluid {
     /// Sets up the solver on `mesh` with the boundary conditions, at rest, with φ = 1.
     pub fn initialize(mut mesh: Mesh, physics: Physics, newton: NewtonSettings, conditions: &[BoundaryCondition]) -> Result<Self, FluidError> {
         mesh.orient_boundary_edges().map_err(FluidError::DanglingEdge)?;
-        let constraints = Constraints::new(&mesh, conditions)?;
-        let system = System::new(&mesh, !constraints.pressure_level_fixed);
+        let mut constraints = Constraints::new(&mesh, conditions)?;
+        if !constraints.pressure_level_fixed {
+            // Closed domain: the pressure is defined up to a constant. Node 0's continuity
+            // equation is redundant (the equations sum to the compatibility condition) and is
+            // replaced by pinning its pressure; every Newton update then shifts p to zero mean.
+            constraints.fixed[dof(0, 2)] = true;
+        }
+        let system = System::new(&mesh);
         let geometry = (0..mesh.triangles.len()).map(|e| shape_gradients(&mesh, e)).collect();
         let open_edges = open_edges(&mesh, &constraints.open_boundaries);
         let n = mesh.nodes.len();
@@ -126,6 +132,7 @@ impl Fluid {
             })
             .collect();
         let mut report = StepReport::default();
+        let x_start = self.x.clone();
         loop {
             let start = Instant::now();
             self.system.assemble(&self.mesh, &data, &physics, &self.x, &self.constraints.fixed, &self.constraints.value);
@@ -147,8 +154,12 @@ impl Fluid {
             for (xi, dx) in self.x.iter_mut().zip(&self.system.residual) {
                 *xi += dx;
             }
+            if !self.constraints.pressure_level_fixed {
+                self.shift_to_zero_mean_pressure();
+            }
             report.newton_iterations += 1;
             if !self.x.iter().all(|v| v.is_finite()) {
+                self.x = x_start;
                 return Err(FluidError::NonFinite { time: self.time });
             }
         }
@@ -158,6 +169,52 @@ impl Fluid {
         }
         self.steps += 1;
         Ok(report)
+    }
+
+    /// Steady state by pseudo-transient continuation: backward-Euler steps, starting at `dt`,
+    /// doubled after each step whose Newton iteration converged (up to `max_dt`) and halved (the
+    /// step redone) after one that did not or blew up; stops when the velocity changes by less
+    /// than `tolerance` × max|v| over a step. Returns the number of steps and whether it got there.
+    pub fn solve_steady(&mut self, mut dt: f64, max_dt: f64, tolerance: f64, max_steps: usize) -> Result<(usize, bool), FluidError> {
+        let n = self.mesh.nodes.len();
+        for step in 1..=max_steps {
+            let saved = (self.x.clone(), self.time, self.steps);
+            let before: Vec<[f64; 2]> = (0..n).map(|m| self.velocity(m)).collect();
+            match self.advance(dt) {
+                Ok(report) if report.converged => {
+                    let speed = |v: [f64; 2]| v[0].hypot(v[1]);
+                    let scale = (0..n).map(|m| speed(self.velocity(m))).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+                    let change = (0..n).map(|m| speed([self.velocity(m)[0] - before[m][0], self.velocity(m)[1] - before[m][1]])).fold(0.0, f64::max);
+                    if change <= tolerance * scale {
+                        return Ok((step, true));
+                    }
+                    dt = (2.0 * dt).min(max_dt);
+                }
+                Ok(_) | Err(FluidError::NonFinite { .. }) => {
+                    (self.x, self.time, self.steps) = saved;
+                    dt *= 0.5;
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Ok((max_steps, false))
+    }
+
+    /// Superficial velocity interpolated at `x`, if `x` is in the mesh.
+    pub fn velocity_at(&self, x: [f64; 2]) -> Option<[f64; 2]> {
+        let (t, l) = self.mesh.locate(x)?;
+        let tri = self.mesh.triangles[t];
+        Some((0..2).map(|c| (0..3).map(|k| l[k] * self.x[dof(tri[k] as usize, c)]).sum()).collect::<Vec<f64>>().try_into().expect("two components"))
+    }
+
+    /// p ← p − ∫p dΩ / |Ω| (the pinned node keeps the shifted value as its target).
+    fn shift_to_zero_mean_pressure(&mut self) {
+        let areas = &self.system.lumped_area;
+        let mean = areas.iter().enumerate().map(|(n, a)| a * self.x[dof(n, 2)]).sum::<f64>() / areas.iter().sum::<f64>();
+        for n in 0..self.mesh.nodes.len() {
+            self.x[dof(n, 2)] -= mean;
+        }
+        self.constraints.value[dof(0, 2)] = self.x[dof(0, 2)];
     }
 
     /// Open boundaries: R_w += ∫_Γ p₀ (w·n) ds.

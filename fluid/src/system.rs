@@ -24,16 +24,12 @@ pub enum LinearError {
 /// Compressed-column pattern, values and the positions each element writes to.
 pub struct System {
     pub n_dofs: usize,
-    /// Index of the mean-pressure multiplier λ, when the pressure level is not fixed otherwise.
-    pub multiplier: Option<usize>,
     pattern: SymbolicSparseColMat<usize>,
     pub values: Vec<f64>,
     pub residual: Vec<f64>,
     /// Per element, position in `values` of local (row a, column b), row-major.
     slots: Vec<[u32; DOFS * DOFS]>,
     diagonal: Vec<u32>,
-    /// Positions of (λ, p_n) and (p_n, λ) per node.
-    multiplier_slots: Vec<(u32, u32)>,
     /// ∫ N_n dΩ per node (m²).
     pub lumped_area: Vec<f64>,
     symbolic_lu: Option<SymbolicLu<usize>>,
@@ -41,8 +37,8 @@ pub struct System {
 
 impl System {
     /// The pattern of a P1–P1 mesh: every pair of nodes sharing a triangle couples all their
-    /// unknowns; with `multiplier`, one more unknown λ couples to every pressure.
-    pub fn new(mesh: &Mesh, multiplier: bool) -> Self {
+    /// unknowns.
+    pub fn new(mesh: &Mesh) -> Self {
         let n_nodes = mesh.nodes.len();
         let mut neighbours: Vec<Vec<u32>> = (0..n_nodes as u32).map(|n| vec![n]).collect();
         for t in &mesh.triangles {
@@ -56,23 +52,14 @@ impl System {
             list.sort_unstable();
             list.dedup();
         }
-        let lambda = multiplier.then_some(3 * n_nodes);
-        let n_dofs = 3 * n_nodes + lambda.map_or(0, |_| 1);
+        let n_dofs = 3 * n_nodes;
         let mut col_ptr = vec![0usize];
         let mut rows: Vec<usize> = Vec::new();
-        for n in 0..n_nodes {
-            for c in 0..3 {
-                rows.extend(neighbours[n].iter().flat_map(|&m| (0..3).map(move |d| dof(m as usize, d))));
-                if c == 2 {
-                    rows.extend(lambda);
-                }
+        for list in &neighbours {
+            for _ in 0..3 {
+                rows.extend(list.iter().flat_map(|&m| (0..3).map(move |d| dof(m as usize, d))));
                 col_ptr.push(rows.len());
             }
-        }
-        if let Some(l) = lambda {
-            rows.extend((0..n_nodes).map(|m| dof(m, 2)));
-            rows.push(l);
-            col_ptr.push(rows.len());
         }
         let nnz = rows.len();
         let pattern = SymbolicSparseColMat::new_checked(n_dofs, n_dofs, col_ptr, None, rows);
@@ -87,14 +74,13 @@ impl System {
             .map(|t| std::array::from_fn(|ab| position(dof(t[ab / DOFS / 3] as usize, ab / DOFS % 3), dof(t[ab % DOFS / 3] as usize, ab % DOFS % 3))))
             .collect();
         let diagonal = (0..n_dofs).map(|i| position(i, i)).collect();
-        let multiplier_slots = lambda.map_or(Vec::new(), |l| (0..n_nodes).map(|m| (position(l, dof(m, 2)), position(dof(m, 2), l))).collect());
         let mut lumped_area = vec![0.0; n_nodes];
         for (e, t) in mesh.triangles.iter().enumerate() {
             for &n in t {
                 lumped_area[n as usize] += mesh.area(e) / 3.0;
             }
         }
-        Self { n_dofs, multiplier: lambda, pattern, values: vec![0.0; nnz], residual: vec![0.0; n_dofs], slots, diagonal, multiplier_slots, lumped_area, symbolic_lu: None }
+        Self { n_dofs, pattern, values: vec![0.0; nnz], residual: vec![0.0; n_dofs], slots, diagonal, lumped_area, symbolic_lu: None }
     }
 
     pub fn nnz(&self) -> usize {
@@ -118,19 +104,6 @@ impl System {
                 self.residual[row] += re[a].value;
                 for b in 0..DOFS {
                     self.values[slots[a * DOFS + b] as usize] += re[a].grad[b];
-                }
-            }
-        }
-        if let Some(l) = self.multiplier {
-            // Mean pressure: R_λ = Σ_n (∫N_n) p_n, and λ (∫N_n) added to each continuity row.
-            self.residual[l] = 0.0;
-            for (n, &(row_l, col_l)) in self.multiplier_slots.iter().enumerate() {
-                let p = dof(n, 2);
-                self.residual[l] += self.lumped_area[n] * x[p];
-                self.values[row_l as usize] += self.lumped_area[n];
-                if !fixed[p] {
-                    self.residual[p] += self.lumped_area[n] * x[l];
-                    self.values[col_l as usize] += self.lumped_area[n];
                 }
             }
         }

@@ -68,3 +68,19 @@ impl Mesh {
         Ok(())
     }
 }
+
+impl Mesh {
+    /// The triangle containing `x` and the barycentric coordinates of `x` in it (linear search;
+    /// points on a shared edge go to the first triangle found).
+    pub fn locate(&self, x: [f64; 2]) -> Option<(usize, [f64; 3])> {
+        self.triangles.iter().enumerate().find_map(|(t, tri)| {
+            let [a, b, c] = tri.map(|i| self.nodes[i as usize]);
+            let det = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+            let l1 = ((x[0] - a[0]) * (c[1] - a[1]) - (x[1] - a[1]) * (c[0] - a[0])) / det;
+            let l2 = ((b[0] - a[0]) * (x[1] - a[1]) - (b[1] - a[1]) * (x[0] - a[0])) / det;
+            let l0 = 1.0 - l1 - l2;
+            let eps = -1e-12;
+            (l0 >= eps && l1 >= eps && l2 >= eps).then_some((t, [l0, l1, l2]))
+        })
+    }
+}
