@@ -88,6 +88,13 @@ impl Fluid {
         Ok(Self { mesh, physics, newton, constraints, system, geometry, open_edges, x, phi: vec![1.0; n], phi_old: vec![1.0; n], force: vec![[0.0; 2]; n], time: 0.0, steps: 0 })
     }
 
+    /// Sets the porosity now and at the previous step (a porosity that has not been changing).
+    pub fn set_initial_porosity(&mut self, phi: &[f64]) -> Result<(), FluidError> {
+        self.set_porosity(phi)?;
+        self.phi_old.copy_from_slice(phi);
+        Ok(())
+    }
+
     /// Sets the porosity for the next step (the current one becomes φⁿ).
     pub fn set_porosity(&mut self, phi: &[f64]) -> Result<(), FluidError> {
         if let Some((node, &value)) = phi.iter().enumerate().find(|(_, &v)| !(v > 0.0 && v <= 1.0)) {
@@ -163,7 +170,6 @@ impl Fluid {
                 return Err(FluidError::NonFinite { time: self.time });
             }
         }
-        self.phi_old.clone_from(&self.phi);
         if dt.is_finite() {
             self.time += dt;
         }
