@@ -26,6 +26,8 @@ pub struct StepReport {
     pub final_residual: f64,
     pub converged: bool,
     pub assembly_seconds: f64,
+    /// Sparse LU factorisation, and triangular solves (s).
+    pub factorisation_seconds: f64,
     pub solve_seconds: f64,
 }
 
@@ -105,6 +107,15 @@ impl Fluid {
         Ok(())
     }
 
+    /// Number of unknowns and of stored Jacobian entries.
+    pub fn unknowns(&self) -> usize {
+        self.system.n_dofs
+    }
+
+    pub fn nonzeros(&self) -> usize {
+        self.system.nnz()
+    }
+
     /// Superficial velocity of node `n`.
     pub fn velocity(&self, n: usize) -> [f64; 2] {
         [self.x[dof(n, 0)], self.x[dof(n, 1)]]
@@ -155,9 +166,9 @@ impl Fluid {
                 report.converged = done;
                 break;
             }
-            let start = Instant::now();
-            self.system.solve()?;
-            report.solve_seconds += start.elapsed().as_secs_f64();
+            let (factorisation, solve) = self.system.solve()?;
+            report.factorisation_seconds += factorisation;
+            report.solve_seconds += solve;
             for (xi, dx) in self.x.iter_mut().zip(&self.system.residual) {
                 *xi += dx;
             }

@@ -116,19 +116,22 @@ impl System {
     }
 
     /// Solves J Δx = −R in place of the residual (which then holds Δx). The symbolic LU is
-    /// computed on the first call and reused afterwards.
-    pub fn solve(&mut self) -> Result<(), LinearError> {
+    /// computed on the first call and reused afterwards. Returns the seconds spent in the
+    /// (symbolic and numeric) factorisation and in the triangular solves.
+    pub fn solve(&mut self) -> Result<(f64, f64), LinearError> {
+        let start = std::time::Instant::now();
         if self.symbolic_lu.is_none() {
             self.symbolic_lu = Some(SymbolicLu::try_new(self.pattern.as_ref()).map_err(|e| LinearError::Factorisation(format!("{e:?}")))?);
         }
         let symbolic = self.symbolic_lu.clone().expect("just computed");
         let matrix = SparseColMatRef::new(self.pattern.as_ref(), &self.values);
         let lu = Lu::try_new_with_symbolic(symbolic, matrix).map_err(|e| LinearError::Factorisation(format!("{e:?}")))?;
+        let factorised = start.elapsed().as_secs_f64();
         for r in self.residual.iter_mut() {
             *r = -*r;
         }
         let n = self.n_dofs;
         lu.solve_in_place(MatMut::from_column_major_slice_mut(&mut self.residual, n, 1));
-        Ok(())
+        Ok((factorised, start.elapsed().as_secs_f64() - factorised))
     }
 }
