@@ -101,7 +101,7 @@ impl Packing {
                 return Err(format!("grain {g}: expected at least one disk, found none"));
             }
             for (i, d) in grain.disks.iter().enumerate() {
-                if !(d.radius > 0.0 && d.radius.is_finite()) || !d.offset.iter().all(|v| v.is_finite()) {
+                if !(d.radius > 0.0 && d.radius.is_finite() && d.offset.iter().all(|v| v.is_finite())) {
                     return Err(format!("grains[{g}].disks[{i}]: expected a finite offset and a radius > 0, found radius {}", d.radius));
                 }
             }

@@ -251,11 +251,6 @@ impl World {
         self.segments.active[s] = false;
         self.broad.invalidate();
     }
-
-    /// Smallest gap over the current contacts (m); +∞ without contacts.
-    pub fn min_gap(&self) -> f64 {
-        self.contacts.iter().map(|c| c.gap).fold(f64::INFINITY, f64::min)
-    }
 }
 
 /// When a run of steps stops ([`World::advance_until_rest`]).
