@@ -7,17 +7,14 @@ fn examples() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples")
 }
 
+/// The granular scenes of examples/ (the fluid-only scenes are checked by the fluid crate).
+const GRANULAR_SCENES: [&str; 3] = ["reference.toml", "dry_column.toml", "default.toml"];
+
 #[test]
-fn every_example_scene_validates() {
-    let mut n = 0;
-    for entry in std::fs::read_dir(examples()).unwrap() {
-        let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "toml") {
-            LoadedScene::load(&path).unwrap_or_else(|e| panic!("{e}"));
-            n += 1;
-        }
+fn every_granular_example_scene_validates() {
+    for name in GRANULAR_SCENES {
+        LoadedScene::load(&examples().join(name)).unwrap_or_else(|e| panic!("{e}"));
     }
-    assert!(n >= 3);
 }
 
 #[test]
