@@ -26,6 +26,9 @@ pub struct Contact {
     pub point: Vec2,
     /// Gap at the start of the step (m).
     pub gap: f64,
+    /// The gap's share of the Signorini condition, U_n⁺ ≥ −closing_rate (m/s): g/Δt outside the
+    /// tolerance band, set by the solver.
+    pub closing_rate: f64,
     /// Coulomb coefficient of the material pair.
     pub mu: f64,
     /// |r_a|, |r_b|: lever arm lengths, to bound how a body's spin changes this contact's velocity.
@@ -65,6 +68,7 @@ impl Contact {
             normal: n,
             point: p.point,
             gap: p.gap,
+            closing_rate: 0.0,
             mu,
             arm_a: ra.norm(),
             arm_b: rb.norm(),

@@ -18,8 +18,9 @@ pub enum SolverMethod {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SolverSettings {
     pub method: SolverMethod,
-    /// Geometric tolerance (m): the solve stops when no contact's relative velocity changes by
-    /// more than tolerance/Δt, i.e. the residual interpenetration error over the step is below it.
+    /// Geometric tolerance (m): gaps within ±tolerance/2 count as closed and the solve stops when
+    /// every contact's law holds to (tolerance/2)/Δt in velocity, so that no interpenetration at the
+    /// end of the step exceeds the tolerance.
     pub tolerance: f64,
     /// Work cap: at most this many local solves per contact before reporting non-convergence.
     pub max_work_per_contact: usize,
@@ -37,14 +38,22 @@ pub struct SolveReport {
 /// impulses (warm start) or zero.
 pub fn solve_contacts(contacts: &mut [Contact], bodies: &mut Bodies, dt: f64, settings: &SolverSettings) -> SolveReport {
     warm_start(contacts, bodies);
-    let tol_velocity = settings.tolerance / dt;
+    // The tolerance is split in two halves: gaps within ±tol/2 count as closed (no push-out of
+    // a penetration that small, no pull-in across a gap that small), and each contact's law is
+    // met to (tol/2)/Δt in velocity. The end-of-step gap is then ≥ −tol, and a packing at rest
+    // is an exact fixed point of the step instead of jittering at the tolerance.
+    let half = 0.5 * settings.tolerance;
+    for c in contacts.iter_mut() {
+        c.closing_rate = c.gap.signum() * (c.gap.abs() - half).max(0.0) / dt;
+    }
+    let tol_velocity = half / dt;
     let cap = (settings.max_work_per_contact as u64).saturating_mul(contacts.len() as u64);
     let friction = contacts.iter().any(|c| c.mu > 0.0);
     match (settings.method, friction) {
-        (SolverMethod::Queue, true) => relax_queue::<true>(contacts, bodies, dt, tol_velocity, cap),
-        (SolverMethod::Queue, false) => relax_queue::<false>(contacts, bodies, dt, tol_velocity, cap),
-        (SolverMethod::Sweep, true) => relax_sweeps::<true>(contacts, bodies, dt, tol_velocity, cap),
-        (SolverMethod::Sweep, false) => relax_sweeps::<false>(contacts, bodies, dt, tol_velocity, cap),
+        (SolverMethod::Queue, true) => relax_queue::<true>(contacts, bodies, tol_velocity, cap),
+        (SolverMethod::Queue, false) => relax_queue::<false>(contacts, bodies, tol_velocity, cap),
+        (SolverMethod::Sweep, true) => relax_sweeps::<true>(contacts, bodies, tol_velocity, cap),
+        (SolverMethod::Sweep, false) => relax_sweeps::<false>(contacts, bodies, tol_velocity, cap),
     }
 }
 
@@ -58,14 +67,14 @@ fn warm_start(contacts: &[Contact], bodies: &mut Bodies) {
 }
 
 /// The local solution for contact `c` given the other contacts' current impulses:
-/// U_free = U − W P_c + (g/Δt, 0), then the closed-form law. Returns the impulse increment
+/// U_free = U − W P_c + (closing rate, 0), then the closed-form law. Returns the impulse increment
 /// (ΔP_n, ΔP_t) and |W ΔP|_∞, the change it makes to the contact's relative velocity (m/s).
 /// `FRICTION = false` solves the normal row only (μ = 0 everywhere).
 #[inline]
-fn local_increment<const FRICTION: bool>(c: &Contact, bodies: &Bodies, inv_dt: f64) -> (f64, f64, f64) {
+fn local_increment<const FRICTION: bool>(c: &Contact, bodies: &Bodies) -> (f64, f64, f64) {
     let (pn, pt) = (c.impulse_n, c.impulse_t);
     let (un, ut) = c.relative_velocity(bodies);
-    let u_free_n = un - c.w_nn * pn - c.w_nt * pt + c.gap * inv_dt;
+    let u_free_n = un - c.w_nn * pn - c.w_nt * pt + c.closing_rate;
     let (new_pn, new_pt) = if FRICTION {
         solve_local(&LocalProblem {
             u_free_n,
@@ -86,8 +95,8 @@ fn local_increment<const FRICTION: bool>(c: &Contact, bodies: &Bodies, inv_dt: f
 
 /// One local Gauss–Seidel update of contact `c`; returns the change of its relative velocity.
 #[inline]
-fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies, inv_dt: f64) -> f64 {
-    let (dpn, dpt, change) = local_increment::<FRICTION>(c, bodies, inv_dt);
+fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies) -> f64 {
+    let (dpn, dpt, change) = local_increment::<FRICTION>(c, bodies);
     if change > 0.0 {
         c.apply_impulse(bodies, dpn, dpt);
         c.impulse_n += dpn;
@@ -100,15 +109,14 @@ fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies, inv_dt:
 /// contact is relaxed exactly. Each relaxation changes its bodies' velocities by (Δu, Δω), which
 /// changes the relative velocity of every other contact o of those bodies by at most
 /// |Δu| + |Δω| |r_o|; these bounds accumulate per contact since its own last relaxation, and a
-/// contact is queued again once its accumulated perturbation exceeds tolerance/Δt. When the queue
-/// empties, every contact satisfies its law to within tolerance/Δt in velocity, i.e. to within
-/// the geometric tolerance in position over the step.
-fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, dt: f64, tol: f64, cap: u64) -> SolveReport {
+/// contact is queued again once its accumulated perturbation exceeds the velocity tolerance
+/// (tolerance/2)/Δt. When the queue empties, every contact satisfies its law to within it, i.e. to
+/// within half the geometric tolerance in position over the step.
+fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, tol: f64, cap: u64) -> SolveReport {
     let adjacency = Adjacency::new(contacts, bodies);
     let mut queue: VecDeque<u32> = (0..contacts.len() as u32).collect();
     let mut queued = vec![true; contacts.len()];
     let mut perturbation = vec![0.0f64; contacts.len()];
-    let inv_dt = 1.0 / dt;
     let mut work = 0u64;
     while let Some(ci) = queue.pop_front() {
         if work >= cap {
@@ -119,7 +127,7 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
         perturbation[ci] = 0.0;
         work += 1;
         let c = &mut contacts[ci];
-        let (dpn, dpt, change) = local_increment::<FRICTION>(c, bodies, inv_dt);
+        let (dpn, dpt, change) = local_increment::<FRICTION>(c, bodies);
         if change == 0.0 {
             continue;
         }
@@ -150,13 +158,12 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
 
 /// Plain non-linear Gauss–Seidel: sweep all contacts in order until one sweep changes no
 /// relative velocity by more than the tolerance.
-fn relax_sweeps<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, dt: f64, tol: f64, cap: u64) -> SolveReport {
-    let inv_dt = 1.0 / dt;
+fn relax_sweeps<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, tol: f64, cap: u64) -> SolveReport {
     let mut work = 0u64;
     loop {
         let mut change = 0.0f64;
         for c in contacts.iter_mut() {
-            change = change.max(relax_one::<FRICTION>(c, bodies, inv_dt));
+            change = change.max(relax_one::<FRICTION>(c, bodies));
         }
         work += contacts.len() as u64;
         if change <= tol {

@@ -77,7 +77,7 @@ pub struct SolverSection {
 
 impl Default for SolverSection {
     fn default() -> Self {
-        Self { method: SolverMethod::Queue, tolerance: 1e-6, max_work_per_contact: 500, alert_distance: None, max_halvings: 4 }
+        Self { method: SolverMethod::Queue, tolerance: 1e-6, max_work_per_contact: 300, alert_distance: None, max_halvings: 4 }
     }
 }
 
