@@ -105,6 +105,10 @@ fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies) -> f64 
     change
 }
 
+/// A contact relaxed more than this many times within one solve is under-relaxed.
+const RELAXED_AFTER: u32 = 20;
+const RELAXATION: f64 = 0.5;
+
 /// Queue-driven Gauss–Seidel (Constant et al. 2018): every contact starts in a FIFO; a popped
 /// contact is relaxed exactly. Each relaxation changes its bodies' velocities by (Δu, Δω), which
 /// changes the relative velocity of every other contact o of those bodies by at most
@@ -117,6 +121,7 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
     let mut queue: VecDeque<u32> = (0..contacts.len() as u32).collect();
     let mut queued = vec![true; contacts.len()];
     let mut perturbation = vec![0.0f64; contacts.len()];
+    let mut visits = vec![0u32; contacts.len()];
     let mut work = 0u64;
     while let Some(ci) = queue.pop_front() {
         if work >= cap {
@@ -127,9 +132,25 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
         perturbation[ci] = 0.0;
         work += 1;
         let c = &mut contacts[ci];
-        let (dpn, dpt, change) = local_increment::<FRICTION>(c, bodies);
+        let (mut dpn, mut dpt, mut change) = local_increment::<FRICTION>(c, bodies);
         if change == 0.0 {
             continue;
+        }
+        visits[ci] += 1;
+        if visits[ci] > RELAXED_AFTER {
+            // Under-relaxation P ← P + ω (P_local − P): a convex combination of two admissible
+            // impulses stays admissible and the fixed point is unchanged, but the cycles that
+            // frictional Gauss–Seidel can fall into are damped. The contact is then left with a
+            // residual of at most (1 − ω) |W ΔP|, counted as its perturbation.
+            dpn *= RELAXATION;
+            dpt *= RELAXATION;
+            let left = change - RELAXATION * change;
+            change *= RELAXATION;
+            perturbation[ci] = left;
+            if left > tol {
+                queued[ci] = true;
+                queue.push_back(ci as u32);
+            }
         }
         c.apply_impulse(bodies, dpn, dpt);
         c.impulse_n += dpn;
