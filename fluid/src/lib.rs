@@ -7,3 +7,6 @@ pub mod element;
 pub mod system;
 pub mod boundary;
 pub mod solver;
+pub mod scene;
+pub mod output;
+pub mod run;

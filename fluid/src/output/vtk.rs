@@ -1,0 +1,119 @@
+//! VTK XML series of the fluid for ParaView.
+//!
+//! Layout of `DIR/vtk/`: `fluid_NNNNNN.vtu` per frame (an UnstructuredGrid of the mesh's
+//! triangles, VTK cell type 5, with point data "velocity" (superficial, 3 components, z = 0),
+//! "interstitial_velocity" (v/φ), "pressure" and "porosity"), and the collection `fluid.pvd`,
+//! rewritten after every frame, that gives each frame its time. Files are uncompressed (vtkio's
+//! zlib output is broken in 0.6.3) and each one is written to `NAME.tmp`, then renamed.
+
+use super::write_atomic;
+use crate::solver::Fluid;
+use std::fs;
+use std::path::{Path, PathBuf};
+use vtkio::model::{Attribute, Attributes, ByteOrder, CellType, Cells, DataSet, UnstructuredGridPiece, Version, VertexNumbers, Vtk};
+
+/// A failure to write VTK output, naming the file concerned.
+#[derive(Debug, thiserror::Error)]
+pub enum VtkError {
+    #[error("cannot write {path}: {source}", path = .path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("cannot encode VTK data for {path}: {source}", path = .path.display())]
+    Encode { path: PathBuf, source: vtkio::Error },
+}
+
+/// The fluid's time series; knows its directory and the times of the frames written so far.
+#[derive(Debug)]
+pub struct VtkSeries {
+    dir: PathBuf,
+    times: Vec<f64>,
+}
+
+impl VtkSeries {
+    /// Creates `dir/vtk` (and its parents) for a new series with no frame yet; the frames and
+    /// collection of an earlier run into the same folder are removed (other files are kept).
+    pub fn create(dir: &Path) -> Result<Self, VtkError> {
+        let dir = dir.join("vtk");
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| VtkError::Io { path, source }
+        };
+        fs::create_dir_all(&dir).map_err(io(&dir))?;
+        for entry in fs::read_dir(&dir).map_err(io(&dir))? {
+            let path = entry.map_err(io(&dir))?.path();
+            let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let name = name.strip_suffix(".tmp").unwrap_or(&name);
+            let frame = name.strip_prefix("fluid_").and_then(|n| n.strip_suffix(".vtu")).is_some_and(|n| n.len() == 6 && n.bytes().all(|b| b.is_ascii_digit()));
+            if frame || name == "fluid.pvd" {
+                fs::remove_file(&path).map_err(io(&path))?;
+            }
+        }
+        Ok(Self { dir, times: Vec::new() })
+    }
+
+    /// Number of frames written so far.
+    pub fn frames(&self) -> usize {
+        self.times.len()
+    }
+
+    /// Time of the last frame written.
+    pub fn last_time(&self) -> Option<f64> {
+        self.times.last().copied()
+    }
+
+    /// Writes frame number [`frames`](Self::frames) at time `fluid.time`, then rewrites
+    /// `fluid.pvd` so that it lists it.
+    pub fn write_frame(&mut self, fluid: &Fluid) -> Result<(), VtkError> {
+        let path = self.dir.join(frame_file(self.frames()));
+        let vtk = Vtk { version: Version::new((1, 0)), title: String::new(), byte_order: ByteOrder::LittleEndian, data: DataSet::inline(piece(fluid)), file_path: None };
+        let mut bytes = Vec::new();
+        vtk.write_xml(&mut bytes).map_err(|source| VtkError::Encode { path: path.clone(), source })?;
+        write(&path, &bytes)?;
+        self.times.push(fluid.time);
+        write(&self.dir.join("fluid.pvd"), self.collection().as_bytes())
+    }
+
+    /// The PVD collection of the frames written so far.
+    fn collection(&self) -> String {
+        let mut pvd = String::from("<?xml version=\"1.0\"?>\n");
+        pvd.push_str("<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n<Collection>\n");
+        for (frame, t) in self.times.iter().enumerate() {
+            pvd.push_str(&format!("<DataSet timestep=\"{t}\" group=\"\" part=\"0\" file=\"{}\"/>\n", frame_file(frame)));
+        }
+        pvd.push_str("</Collection>\n</VTKFile>\n");
+        pvd
+    }
+}
+
+/// `fluid_NNNNNN.vtu`.
+pub fn frame_file(frame: usize) -> String {
+    format!("fluid_{frame:06}.vtu")
+}
+
+/// The mesh's triangles with the nodal fields.
+fn piece(fluid: &Fluid) -> UnstructuredGridPiece {
+    let mesh = &fluid.mesh;
+    let n = mesh.nodes.len();
+    let points: Vec<f64> = mesh.nodes.iter().flat_map(|x| [x[0], x[1], 0.0]).collect();
+    let connectivity: Vec<u64> = mesh.triangles.iter().flat_map(|t| t.map(u64::from)).collect();
+    let offsets: Vec<u64> = (1..=mesh.triangles.len() as u64).map(|c| 3 * c).collect();
+    let velocity: Vec<f64> = (0..n).flat_map(|m| fluid.velocity(m).into_iter().chain([0.0])).collect();
+    let interstitial: Vec<f64> = (0..n).flat_map(|m| fluid.velocity(m).map(|v| v / fluid.phi[m]).into_iter().chain([0.0])).collect();
+    let pressure: Vec<f64> = (0..n).map(|m| fluid.pressure(m)).collect();
+    UnstructuredGridPiece {
+        points: points.into(),
+        cells: Cells { cell_verts: VertexNumbers::XML { connectivity, offsets }, types: vec![CellType::Triangle; mesh.triangles.len()] },
+        data: Attributes {
+            point: vec![
+                Attribute::vectors("velocity").with_data(velocity),
+                Attribute::vectors("interstitial_velocity").with_data(interstitial),
+                Attribute::scalars("pressure", 1).with_data(pressure),
+                Attribute::scalars("porosity", 1).with_data(fluid.phi.clone()),
+            ],
+            cell: Vec::new(),
+        },
+    }
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), VtkError> {
+    write_atomic(path, bytes).map_err(|source| VtkError::Io { path: path.to_path_buf(), source })
+}

@@ -1,0 +1,237 @@
+//! A whole fluid-only run of a scene: set up the solver, step it to the end time (or to the
+//! steady state), write VTU frames and `summary.json`, with a progress bar.
+
+use crate::output::summary::{MeshFigures, SteadyFigures, StepMaxima, Summary, WallSeconds};
+use crate::output::vtk::{VtkError, VtkSeries};
+use crate::output::write_atomic;
+use crate::scene::{LoadedScene, NewtonMode, SceneError};
+use crate::solver::{Fluid, FluidError, StepReport};
+use crate::system::System;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Output folder.
+    pub out: PathBuf,
+    /// No progress bar.
+    pub quiet: bool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    #[error("{path}: {source}", path = .path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    Vtk(#[from] VtkError),
+    /// The run broke down part-way; the frames written so far and `summary.json` are valid.
+    #[error("run failed at t = {time} s: {reason} (outputs so far are in {out})", out = .out.display())]
+    Failed { time: f64, reason: String, out: PathBuf },
+}
+
+/// Why the stepping loop stopped early.
+#[derive(Debug, thiserror::Error)]
+enum Breakdown {
+    #[error(transparent)]
+    Fluid(#[from] FluidError),
+    #[error(transparent)]
+    Vtk(#[from] VtkError),
+}
+
+/// Runs a fluid scene and returns its summary. `summary.json` is written whether the run
+/// succeeds or fails part-way (status `failed: …`).
+pub fn run(loaded: &LoadedScene, options: &RunOptions) -> Result<Summary, RunError> {
+    let start = Instant::now();
+    let mut fluid = loaded.build()?;
+    let out = &options.out;
+    std::fs::create_dir_all(out).map_err(|source| RunError::Io { path: out.clone(), source })?;
+    write_file(&out.join("scene.toml"), loaded.resolved_toml().as_bytes())?;
+    let mesh = MeshFigures { nodes: fluid.mesh.nodes.len(), triangles: fluid.mesh.triangles.len(), unknowns: 3 * fluid.mesh.nodes.len(), nonzeros: System::new(&fluid.mesh).nnz() };
+    let mut vtk = VtkSeries::create(out)?;
+    vtk.write_frame(&fluid)?;
+
+    let mut tally = Tally::default();
+    let one = loaded.scene.newton.iterations == NewtonMode::One;
+    let mut steady = None;
+    let outcome = if loaded.scene.time.steady {
+        let result = run_steady(loaded, &mut fluid, &mut tally, options.quiet);
+        if let Ok(figures) = &result {
+            steady = Some(*figures);
+        }
+        result.map(|f| if f.reached { "steady" } else { "max_steps" })
+    } else {
+        run_unsteady(loaded, &mut fluid, &mut vtk, &mut tally, one, options.quiet).map(|()| "completed")
+    };
+    let status = match &outcome {
+        Ok(status) => status.to_string(),
+        Err(e) => format!("failed: {e}"),
+    };
+    let mut frame_error = None;
+    if outcome.is_ok() && vtk.last_time() != Some(fluid.time) {
+        frame_error = vtk.write_frame(&fluid).err();
+    }
+    let summary = Summary {
+        scene: loaded.name().to_string(),
+        status,
+        mesh,
+        simulated_time: fluid.time,
+        steps: fluid.steps,
+        newton_iterations: tally.newton_iterations,
+        unconverged_steps: tally.unconverged,
+        final_residual: tally.last.final_residual,
+        max_velocity: (0..fluid.mesh.nodes.len()).map(|m| speed(fluid.velocity(m))).fold(0.0, f64::max),
+        per_step_max: tally.max,
+        frames: vtk.frames(),
+        wall_seconds: WallSeconds { assembly: tally.assembly, linear_solve: tally.solve, total: start.elapsed().as_secs_f64() },
+        steady,
+    };
+    let text = serde_json::to_string_pretty(&summary).expect("a summary always serialises");
+    write_file(&out.join("summary.json"), text.as_bytes())?;
+    if let Some(e) = frame_error {
+        return Err(e.into());
+    }
+    match outcome {
+        Ok(_) => Ok(summary),
+        Err(e) => Err(RunError::Failed { time: fluid.time, reason: e.to_string(), out: out.clone() }),
+    }
+}
+
+/// Work and extremes of the steps so far.
+#[derive(Default)]
+struct Tally {
+    newton_iterations: u64,
+    unconverged: u64,
+    assembly: f64,
+    solve: f64,
+    last: StepReport,
+    max: StepMaxima,
+}
+
+impl Tally {
+    fn add(&mut self, r: &StepReport) {
+        self.newton_iterations += r.newton_iterations as u64;
+        self.assembly += r.assembly_seconds;
+        self.solve += r.factorisation_seconds + r.solve_seconds;
+        self.last = *r;
+        let m = &mut self.max;
+        m.newton_iterations = m.newton_iterations.max(r.newton_iterations);
+        m.initial_residual = m.initial_residual.max(r.initial_residual);
+        m.final_residual = m.final_residual.max(r.final_residual);
+        m.assembly_seconds = m.assembly_seconds.max(r.assembly_seconds);
+        m.linear_solve_seconds = m.linear_solve_seconds.max(r.factorisation_seconds + r.solve_seconds);
+    }
+}
+
+/// Backward-Euler steps of `time.dt` to `time.end_time` (the last one shortened to land on it),
+/// with a frame every `output.interval`.
+fn run_unsteady(loaded: &LoadedScene, fluid: &mut Fluid, vtk: &mut VtkSeries, tally: &mut Tally, one: bool, quiet: bool) -> Result<(), Breakdown> {
+    let t = &loaded.scene.time;
+    let (dt, end) = (t.dt.unwrap_or(f64::INFINITY), t.end_time.unwrap_or(0.0));
+    let n_steps = ((end / dt) - 1e-9).ceil().max(1.0) as u64;
+    let interval = loaded.scene.output.interval;
+    let mut next_frame = interval;
+    let bar = bar(quiet, n_steps, "unsteady");
+    for k in 1..=n_steps {
+        let h = if k == n_steps { end - fluid.time } else { dt };
+        let report = fluid.advance(h)?;
+        tally.add(&report);
+        if !one && !report.converged {
+            tally.unconverged += 1;
+        }
+        if interval > 0.0 && fluid.time >= next_frame - 1e-9 * dt {
+            vtk.write_frame(fluid)?;
+            while next_frame <= fluid.time + 1e-9 * dt {
+                next_frame += interval;
+            }
+        }
+        bar.set_position(k);
+        bar.set_message(format!("t = {:.4} s, residual {:.2e}, {} Newton iteration(s)", fluid.time, report.final_residual, report.newton_iterations));
+    }
+    bar.finish_and_clear();
+    Ok(())
+}
+
+/// Pseudo-transient continuation to the steady state, as [`Fluid::solve_steady`] does it but one
+/// step at a time for the progress bar and the tallies: steps from `time.initial_dt`, doubled
+/// after each converged step up to `time.max_dt`, halved (the step redone) after one that did not
+/// converge or blew up; steady once max|Δv| ≤ steady_tolerance · max|v| over a step.
+fn run_steady(loaded: &LoadedScene, fluid: &mut Fluid, tally: &mut Tally, quiet: bool) -> Result<SteadyFigures, Breakdown> {
+    let t = &loaded.scene.time;
+    let n = fluid.mesh.nodes.len();
+    let mut dt = t.initial_dt;
+    let mut figures = SteadyFigures { reached: false, steps: 0, rejected_steps: 0, last_dt: dt, last_change: f64::NAN };
+    let bar = bar(quiet, t.max_steps as u64, "steady");
+    for step in 1..=t.max_steps {
+        figures.steps = step;
+        figures.last_dt = dt;
+        let saved = (fluid.x.clone(), fluid.time, fluid.steps);
+        let before: Vec<[f64; 2]> = (0..n).map(|m| fluid.velocity(m)).collect();
+        let outcome = fluid.advance(dt);
+        if let Ok(report) = &outcome {
+            tally.add(report);
+        }
+        match outcome {
+            Ok(report) if report.converged => {
+                let scale = (0..n).map(|m| speed(fluid.velocity(m))).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+                let change = (0..n).map(|m| speed([fluid.velocity(m)[0] - before[m][0], fluid.velocity(m)[1] - before[m][1]])).fold(0.0, f64::max);
+                figures.last_change = change / scale;
+                bar.set_position(step as u64);
+                bar.set_message(format!(
+                    "dt = {dt:.3e} s, change {:.2e}, residual {:.2e}, {} Newton iteration(s)",
+                    figures.last_change, report.final_residual, report.newton_iterations
+                ));
+                if change <= t.steady_tolerance * scale {
+                    figures.reached = true;
+                    break;
+                }
+                dt = (2.0 * dt).min(t.max_dt);
+            }
+            Ok(_) | Err(FluidError::NonFinite { .. }) => {
+                (fluid.x, fluid.time, fluid.steps) = saved;
+                figures.rejected_steps += 1;
+                dt *= 0.5;
+                bar.set_position(step as u64);
+                bar.set_message(format!("step redone with dt = {dt:.3e} s"));
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+    bar.finish_and_clear();
+    Ok(figures)
+}
+
+fn speed(v: [f64; 2]) -> f64 {
+    v[0].hypot(v[1])
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
+    write_atomic(path, bytes).map_err(|source| RunError::Io { path: path.to_path_buf(), source })
+}
+
+fn bar(quiet: bool, len: u64, label: &str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(len);
+    bar.set_style(ProgressStyle::with_template(&format!("{label} [{{elapsed_precise}}] {{bar:30}} step {{pos}}/{{len}}, {{msg}}")).expect("valid template"));
+    bar
+}
+
+/// The headline figures of a run, for the terminal.
+pub fn print_summary(s: &Summary) {
+    match &s.steady {
+        Some(st) => println!("{}: {} after {} pseudo-time steps ({} redone), change {:.2e}", s.scene, s.status, st.steps, st.rejected_steps, st.last_change),
+        None => println!("{}: {} at t = {} s after {} steps", s.scene, s.status, s.simulated_time, s.steps),
+    }
+    let m = &s.mesh;
+    println!("  mesh: {} nodes, {} triangles, {} unknowns, {} non-zeros", m.nodes, m.triangles, m.unknowns, m.nonzeros);
+    println!(
+        "  Newton: {} iterations (at most {} per step), final residual {:.2e}, {} unconverged step(s); max|v| = {:.4} m/s",
+        s.newton_iterations, s.per_step_max.newton_iterations, s.final_residual, s.unconverged_steps, s.max_velocity
+    );
+    let w = &s.wall_seconds;
+    println!("  wall time: assembly {:.2} s, linear solve {:.2} s, total {:.2} s; {} frame(s)", w.assembly, w.linear_solve, w.total, s.frames);
+}
