@@ -6,7 +6,6 @@ use crate::output::vtk::{VtkError, VtkSeries};
 use crate::output::write_atomic;
 use crate::scene::{LoadedScene, NewtonMode, SceneError};
 use crate::solver::{Fluid, FluidError, StepReport};
-use crate::system::System;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -49,7 +48,7 @@ pub fn run(loaded: &LoadedScene, options: &RunOptions) -> Result<Summary, RunErr
     let out = &options.out;
     std::fs::create_dir_all(out).map_err(|source| RunError::Io { path: out.clone(), source })?;
     write_file(&out.join("scene.toml"), loaded.resolved_toml().as_bytes())?;
-    let mesh = MeshFigures { nodes: fluid.mesh.nodes.len(), triangles: fluid.mesh.triangles.len(), unknowns: 3 * fluid.mesh.nodes.len(), nonzeros: System::new(&fluid.mesh).nnz() };
+    let mesh = MeshFigures { nodes: fluid.mesh.nodes.len(), triangles: fluid.mesh.triangles.len(), unknowns: fluid.unknowns(), nonzeros: fluid.nonzeros() };
     let mut vtk = VtkSeries::create(out)?;
     vtk.write_frame(&fluid)?;
 
@@ -154,53 +153,27 @@ fn run_unsteady(loaded: &LoadedScene, fluid: &mut Fluid, vtk: &mut VtkSeries, ta
     Ok(())
 }
 
-/// Pseudo-transient continuation to the steady state, as [`Fluid::solve_steady`] does it but one
-/// step at a time for the progress bar and the tallies: steps from `time.initial_dt`, doubled
-/// after each converged step up to `time.max_dt`, halved (the step redone) after one that did not
-/// converge or blew up; steady once max|Δv| ≤ steady_tolerance · max|v| over a step.
+/// Pseudo-transient continuation to the steady state ([`Fluid::solve_steady_with`]) with the
+/// progress bar and the tallies.
 fn run_steady(loaded: &LoadedScene, fluid: &mut Fluid, tally: &mut Tally, quiet: bool) -> Result<SteadyFigures, Breakdown> {
     let t = &loaded.scene.time;
-    let n = fluid.mesh.nodes.len();
-    let mut dt = t.initial_dt;
-    let mut figures = SteadyFigures { reached: false, steps: 0, rejected_steps: 0, last_dt: dt, last_change: f64::NAN };
     let bar = bar(quiet, t.max_steps as u64, "steady");
-    for step in 1..=t.max_steps {
-        figures.steps = step;
-        figures.last_dt = dt;
-        let saved = (fluid.x.clone(), fluid.time, fluid.steps);
-        let before: Vec<[f64; 2]> = (0..n).map(|m| fluid.velocity(m)).collect();
-        let outcome = fluid.advance(dt);
-        if let Ok(report) = &outcome {
+    let outcome = fluid.solve_steady_with(t.initial_dt, t.max_dt, t.steady_tolerance, t.max_steps, |s| {
+        if let Some(report) = s.report {
             tally.add(report);
         }
-        match outcome {
-            Ok(report) if report.converged => {
-                let scale = (0..n).map(|m| speed(fluid.velocity(m))).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
-                let change = (0..n).map(|m| speed([fluid.velocity(m)[0] - before[m][0], fluid.velocity(m)[1] - before[m][1]])).fold(0.0, f64::max);
-                figures.last_change = change / scale;
-                bar.set_position(step as u64);
-                bar.set_message(format!(
-                    "dt = {dt:.3e} s, change {:.2e}, residual {:.2e}, {} Newton iteration(s)",
-                    figures.last_change, report.final_residual, report.newton_iterations
-                ));
-                if change <= t.steady_tolerance * scale {
-                    figures.reached = true;
-                    break;
-                }
-                dt = (2.0 * dt).min(t.max_dt);
-            }
-            Ok(_) | Err(FluidError::NonFinite { .. }) => {
-                (fluid.x, fluid.time, fluid.steps) = saved;
-                figures.rejected_steps += 1;
-                dt *= 0.5;
-                bar.set_position(step as u64);
-                bar.set_message(format!("step redone with dt = {dt:.3e} s"));
-            }
-            Err(e) => return Err(e.into()),
+        bar.set_position(s.step as u64);
+        match (s.change, s.report) {
+            (Some(change), Some(report)) => bar.set_message(format!(
+                "dt = {:.3e} s, change {change:.2e}, residual {:.2e}, {} Newton iteration(s)",
+                s.dt, report.final_residual, report.newton_iterations
+            )),
+            _ => bar.set_message(format!("step redone with dt = {:.3e} s", 0.5 * s.dt)),
         }
-    }
+    });
     bar.finish_and_clear();
-    Ok(figures)
+    let o = outcome?;
+    Ok(SteadyFigures { reached: o.reached, steps: o.steps, rejected_steps: o.rejected_steps, last_dt: o.last_dt, last_change: o.last_change })
 }
 
 fn speed(v: [f64; 2]) -> f64 {

@@ -7,6 +7,28 @@ use crate::mesh::Mesh;
 use crate::system::{dof, LinearError, System};
 use std::time::Instant;
 
+/// One pseudo-time step of [`Fluid::solve_steady_with`].
+pub struct SteadyStep<'a> {
+    pub step: usize,
+    pub dt: f64,
+    /// The step's Newton report (`None` when it blew up).
+    pub report: Option<&'a StepReport>,
+    /// max|Δv| / max|v| over an accepted step; `None` for a step redone with dt/2.
+    pub change: Option<f64>,
+}
+
+/// How a steady solve ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SteadyOutcome {
+    pub reached: bool,
+    /// Pseudo-time steps taken (accepted and redone), and of them redone with a halved step.
+    pub steps: usize,
+    pub rejected_steps: usize,
+    /// Last pseudo-time step (s) and max|Δv| / max|v| over the last accepted step.
+    pub last_dt: f64,
+    pub last_change: f64,
+}
+
 /// Newton iterations per time step: one (the linearised, cheap variant) or until the residual
 /// falls below `tolerance` (relative to the first residual of the step, or absolute below
 /// `absolute`).
@@ -192,29 +214,43 @@ impl Fluid {
     /// doubled after each step whose Newton iteration converged (up to `max_dt`) and halved (the
     /// step redone) after one that did not or blew up; stops when the velocity changes by less
     /// than `tolerance` × max|v| over a step. Returns the number of steps and whether it got there.
-    pub fn solve_steady(&mut self, mut dt: f64, max_dt: f64, tolerance: f64, max_steps: usize) -> Result<(usize, bool), FluidError> {
+    pub fn solve_steady(&mut self, dt: f64, max_dt: f64, tolerance: f64, max_steps: usize) -> Result<(usize, bool), FluidError> {
+        let outcome = self.solve_steady_with(dt, max_dt, tolerance, max_steps, |_| {})?;
+        Ok((outcome.steps, outcome.reached))
+    }
+
+    /// [`Fluid::solve_steady`], reporting every pseudo-time step to `observe`.
+    pub fn solve_steady_with(&mut self, mut dt: f64, max_dt: f64, tolerance: f64, max_steps: usize, mut observe: impl FnMut(&SteadyStep)) -> Result<SteadyOutcome, FluidError> {
         let n = self.mesh.nodes.len();
+        let speed = |v: [f64; 2]| v[0].hypot(v[1]);
+        let mut outcome = SteadyOutcome { reached: false, steps: 0, rejected_steps: 0, last_dt: dt, last_change: f64::NAN };
         for step in 1..=max_steps {
+            outcome.steps = step;
+            outcome.last_dt = dt;
             let saved = (self.x.clone(), self.time, self.steps);
             let before: Vec<[f64; 2]> = (0..n).map(|m| self.velocity(m)).collect();
             match self.advance(dt) {
                 Ok(report) if report.converged => {
-                    let speed = |v: [f64; 2]| v[0].hypot(v[1]);
                     let scale = (0..n).map(|m| speed(self.velocity(m))).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
                     let change = (0..n).map(|m| speed([self.velocity(m)[0] - before[m][0], self.velocity(m)[1] - before[m][1]])).fold(0.0, f64::max);
+                    outcome.last_change = change / scale;
+                    observe(&SteadyStep { step, dt, report: Some(&report), change: Some(outcome.last_change) });
                     if change <= tolerance * scale {
-                        return Ok((step, true));
+                        outcome.reached = true;
+                        return Ok(outcome);
                     }
                     dt = (2.0 * dt).min(max_dt);
                 }
-                Ok(_) | Err(FluidError::NonFinite { .. }) => {
+                result @ (Ok(_) | Err(FluidError::NonFinite { .. })) => {
                     (self.x, self.time, self.steps) = saved;
+                    outcome.rejected_steps += 1;
+                    observe(&SteadyStep { step, dt, report: result.as_ref().ok(), change: None });
                     dt *= 0.5;
                 }
                 Err(e) => return Err(e),
             }
         }
-        Ok((max_steps, false))
+        Ok(outcome)
     }
 
     /// Superficial velocity interpolated at `x`, if `x` is in the mesh.
