@@ -105,8 +105,9 @@ fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies) -> f64 
     change
 }
 
-/// A contact relaxed more than this many times within one solve is under-relaxed.
-const RELAXED_AFTER: u32 = 20;
+/// A contact whose normal impulse increment has changed sign this many times in a row is
+/// oscillating, and is under-relaxed by RELAXATION.
+const OSCILLATING_AFTER: u8 = 4;
 const RELAXATION: f64 = 0.5;
 
 /// Queue-driven Gauss–Seidel (Constant et al. 2018): every contact starts in a FIFO; a popped
@@ -121,7 +122,9 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
     let mut queue: VecDeque<u32> = (0..contacts.len() as u32).collect();
     let mut queued = vec![true; contacts.len()];
     let mut perturbation = vec![0.0f64; contacts.len()];
-    let mut visits = vec![0u32; contacts.len()];
+    // Per contact: sign of its last normal impulse increment, and how many sign flips in a row.
+    let mut last_sign = vec![0.0f64; contacts.len()];
+    let mut flips = vec![0u8; contacts.len()];
     let mut work = 0u64;
     while let Some(ci) = queue.pop_front() {
         if work >= cap {
@@ -136,11 +139,14 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
         if change == 0.0 {
             continue;
         }
-        visits[ci] += 1;
-        if visits[ci] > RELAXED_AFTER {
+        let sign = dpn.signum();
+        flips[ci] = if sign * last_sign[ci] < 0.0 { flips[ci].saturating_add(1) } else { 0 };
+        last_sign[ci] = sign;
+        if flips[ci] >= OSCILLATING_AFTER {
             // Under-relaxation P ← P + ω (P_local − P): a convex combination of two admissible
             // impulses stays admissible and the fixed point is unchanged, but the cycles that
-            // frictional Gauss–Seidel can fall into are damped. The contact is then left with a
+            // frictional Gauss–Seidel can fall into are damped (monotone, slow convergence is
+            // left at full steps). The contact is then left with a
             // residual of at most (1 − ω) |W ΔP|, counted as its perturbation.
             dpn *= RELAXATION;
             dpt *= RELAXATION;
