@@ -19,8 +19,8 @@
 //! of a row joined rigidly (near-collinear 3-disk rods, aspect ratio ≈ 3); "disks" are the same
 //! disks as single grains, so both kinds of pile have the same geometry.
 
-use granular::dynamics::{solve_contacts, Bodies, Contact, ContactKey, SolverMethod, SolverSettings};
-use granular::geometry::{disk_disk, disk_segment, Vec2};
+use granular::dynamics::{solve_contacts, Bodies, Contact, SolverMethod, SolverSettings};
+use granular::geometry::Vec2;
 use granular::pipeline::{FrictionTable, World, WorldSettings};
 use granular::run::{run, RunOptions};
 use granular::scene::LoadedScene;
@@ -349,42 +349,10 @@ fn median(v: &[f64]) -> f64 {
 /// The contact problem the next sub-step of length `dt` would solve: contacts detected and
 /// warm-started as [`World::advance`] does (P = R_prev Δt), bodies at their free velocities.
 fn next_problem(w: &World, dt: f64) -> (Bodies, Vec<Contact>) {
-    let mut broad = w.broad.clone();
-    if broad.needs_rebuild(&w.disks, &w.segments, &w.bodies) {
-        broad.rebuild(&w.disks, &w.segments, &w.bodies, w.settings.alert_distance);
-    }
-    let alert = w.settings.alert_distance;
-    let mut contacts = Vec::new();
-    for cand in &broad.candidates {
-        let (p, a, b) = match cand.key {
-            ContactKey::DiskDisk { disk, other } => {
-                let (i, j) = (disk as usize, other as usize);
-                let p = disk_disk(w.disks.world[i], w.disks.radius[i], w.disks.world[j], w.disks.radius[j]);
-                (p, w.disks.body[i] as usize, w.disks.body[j] as usize)
-            }
-            ContactKey::DiskSegment { disk, segment } => {
-                let (i, s) = (disk as usize, segment as usize);
-                let (p0, p1) = w.segments.world(s, &w.bodies);
-                let p = disk_segment(w.disks.world[i], w.disks.radius[i], p0, p1);
-                (p, w.disks.body[i] as usize, w.segments.body[s] as usize)
-            }
-        };
-        if p.gap >= alert {
-            continue;
-        }
-        let mu = w.friction.get(w.bodies.material[a], w.bodies.material[b]);
-        let mut c = Contact::new(cand.key, a, b, &p, mu, &w.bodies);
-        c.impulse_n = cand.force_n * dt;
-        c.impulse_t = cand.force_t * dt;
-        contacts.push(c);
-    }
-    let mut bodies = w.bodies.clone();
-    for k in 0..bodies.len() {
-        if bodies.is_dynamic(k) {
-            bodies.velocity[k] += w.gravity * dt;
-        }
-    }
-    (bodies, contacts)
+    let mut next = w.clone();
+    next.detect(dt);
+    next.free_velocity(dt);
+    (next.bodies, next.contacts)
 }
 
 /// Least-squares slope and intercept of y against x.

@@ -135,7 +135,7 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
         perturbation[ci] = 0.0;
         work += 1;
         let c = &mut contacts[ci];
-        let (mut dpn, mut dpt, mut change) = local_increment::<FRICTION>(c, bodies);
+        let (mut dpn, mut dpt, change) = local_increment::<FRICTION>(c, bodies);
         if change == 0.0 {
             continue;
         }
@@ -150,8 +150,7 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
             // residual of at most (1 − ω) |W ΔP|, counted as its perturbation.
             dpn *= RELAXATION;
             dpt *= RELAXATION;
-            let left = change - RELAXATION * change;
-            change *= RELAXATION;
+            let left = (1.0 - RELAXATION) * change;
             perturbation[ci] = left;
             if left > tol {
                 queued[ci] = true;

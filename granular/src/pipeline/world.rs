@@ -149,7 +149,7 @@ impl World {
 
     /// Detection: refresh the Verlet list if needed, then keep the candidates whose gap is
     /// below the alert distance as this step's contacts, warm-started with P = R_prev Δt.
-    fn detect(&mut self, dt: f64) {
+    pub fn detect(&mut self, dt: f64) {
         if self.broad.needs_rebuild(&self.disks, &self.segments, &self.bodies) {
             self.broad.rebuild(&self.disks, &self.segments, &self.bodies, self.settings.alert_distance);
         }
@@ -182,7 +182,7 @@ impl World {
     }
 
     /// u_free = u + Δt g for dynamic bodies (kinematic bodies keep their prescribed velocity).
-    fn free_velocity(&mut self, dt: f64) {
+    pub fn free_velocity(&mut self, dt: f64) {
         for k in 0..self.bodies.len() {
             if self.bodies.is_dynamic(k) {
                 self.bodies.velocity[k] += self.gravity * dt;
