@@ -1,5 +1,6 @@
-//! Message types exchanged between the Grainflow processes (granular, fluid, coupler).
-//!
-//! The `#[repr(C)]`, versioned messages of the co-simulation protocol (particle state, porosity,
-//! interaction forces, step commands) land here with the coupling (issue 4); this crate depends
-//! on no other crate of the workspace, so that an external solver needs nothing else.
+//! What the Grainflow processes (granular, fluid, coupler) share: file formats now, and the
+//! `#[repr(C)]`, versioned messages of the co-simulation protocol (particle state, porosity,
+//! interaction forces, step commands) with the coupling (issue 4). This crate depends on no other
+//! crate of the workspace, so that an external solver needs nothing else.
+
+pub mod files;

@@ -74,13 +74,8 @@ impl VtkSeries {
 
     /// The PVD collection of the frames written so far.
     fn collection(&self) -> String {
-        let mut pvd = String::from("<?xml version=\"1.0\"?>\n");
-        pvd.push_str("<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n<Collection>\n");
-        for (frame, t) in self.times.iter().enumerate() {
-            pvd.push_str(&format!("<DataSet timestep=\"{t}\" group=\"\" part=\"0\" file=\"{}\"/>\n", frame_file(frame)));
-        }
-        pvd.push_str("</Collection>\n</VTKFile>\n");
-        pvd
+        let files: Vec<String> = (0..self.times.len()).map(frame_file).collect();
+        schemas::files::pvd_collection(self.times.iter().copied().zip(files.iter().map(String::as_str)))
     }
 }
 

@@ -9,8 +9,7 @@ use crate::dynamics::{Bodies, Contact, ContactKey};
 use crate::geometry::{perp, Vec2};
 use crate::measure::fold_orientation;
 use crate::pipeline::World;
-use std::fs::{self, File};
-use std::io::Write;
+use std::fs;
 use std::path::{Path, PathBuf};
 use vtkio::model::{Attribute, Attributes, ByteOrder, DataSet, IOBuffer, PolyDataPiece, Version, VertexNumbers, Vtk};
 
@@ -78,14 +77,8 @@ impl VtkSeries {
 
     /// The PVD collection of `series` over the frames written so far.
     fn collection(&self, series: &str) -> String {
-        let mut pvd = String::from("<?xml version=\"1.0\"?>\n");
-        pvd.push_str("<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n<Collection>\n");
-        for (frame, t) in self.times.iter().enumerate() {
-            let file = frame_file(series, frame);
-            pvd.push_str(&format!("<DataSet timestep=\"{t}\" group=\"\" part=\"0\" file=\"{file}\"/>\n"));
-        }
-        pvd.push_str("</Collection>\n</VTKFile>\n");
-        pvd
+        let files: Vec<String> = (0..self.times.len()).map(|frame| frame_file(series, frame)).collect();
+        schemas::files::pvd_collection(self.times.iter().copied().zip(files.iter().map(String::as_str)))
     }
 }
 
@@ -216,13 +209,7 @@ fn write_vtp(path: &Path, piece: PolyDataPiece) -> Result<(), VtkError> {
     write_atomic(path, &bytes)
 }
 
-/// Writes `bytes` to `path.tmp`, flushes it to disk, then renames it to `path`.
+/// [`schemas::files::write_atomic`], with the error naming the file.
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), VtkError> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    let io = |source| VtkError::Io { path: path.to_owned(), source };
-    let mut file = File::create(&tmp).map_err(io)?;
-    file.write_all(bytes).and_then(|()| file.sync_all()).map_err(io)?;
-    fs::rename(&tmp, path).map_err(io)
+    schemas::files::write_atomic(path, bytes).map_err(|source| VtkError::Io { path: path.to_owned(), source })
 }

@@ -212,21 +212,7 @@ impl Scene {
     /// Parses TOML, naming the key path and the line of the first unknown, missing or ill-typed
     /// key, or of a syntax error.
     pub fn parse(text: &str, path: &Path) -> Result<Self, SceneError> {
-        let de = toml::Deserializer::new(text);
-        serde_path_to_error::deserialize(de).map_err(|e| {
-            let key = match e.path().to_string() {
-                k if k == "." => "(top level)".to_string(),
-                k => k,
-            };
-            let inner = e.into_inner();
-            let place = inner.span().map(|span| {
-                let before = &text[..span.start.min(text.len())];
-                let line = before.matches('\n').count() + 1;
-                let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
-                format!(" (line {line}, column {column})")
-            });
-            SceneError::Parse { path: path.to_path_buf(), key, message: format!("{}{}", inner.message().trim_end().replace('\n', "; "), place.unwrap_or_default()) }
-        })
+        schemas::files::parse_toml(text).map_err(|e| SceneError::Parse { path: path.to_path_buf(), key: e.key, message: e.message })
     }
 
     /// Range checks; the first violation is reported.

@@ -1,0 +1,58 @@
+//! File formats shared by the Grainflow processes: atomic writes, ParaView collections (`.pvd`)
+//! and TOML scene sections parsed with the key path of the first error.
+
+use serde::de::DeserializeOwned;
+use std::fs::{self, File};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Writes `bytes` to `path` through `path.tmp`, flushed to disk and then renamed into place, so
+/// that a reader (or a run that dies) never sees a half-written file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    let mut file = File::create(&tmp)?;
+    file.write_all(bytes)?;
+    file.sync_all()?;
+    drop(file);
+    fs::rename(&tmp, path)
+}
+
+/// A ParaView collection (`.pvd`) listing `(time, file)` frames.
+pub fn pvd_collection<'a>(frames: impl IntoIterator<Item = (f64, &'a str)>) -> String {
+    let mut pvd = String::from("<?xml version=\"1.0\"?>\n");
+    pvd.push_str("<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n<Collection>\n");
+    for (t, file) in frames {
+        pvd.push_str(&format!("<DataSet timestep=\"{t}\" group=\"\" part=\"0\" file=\"{file}\"/>\n"));
+    }
+    pvd.push_str("</Collection>\n</VTKFile>\n");
+    pvd
+}
+
+/// The first unknown, missing or ill-typed key of a TOML text, or its syntax error.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TomlError {
+    /// Key path (`column.grains[0].disks`), or `(top level)`.
+    pub key: String,
+    /// What was wrong, on one line, with the line and column where known.
+    pub message: String,
+}
+
+/// Deserialises TOML, naming the key path and the place of the first error.
+pub fn parse_toml<T: DeserializeOwned>(text: &str) -> Result<T, TomlError> {
+    serde_path_to_error::deserialize(toml::Deserializer::new(text)).map_err(|e| {
+        let key = match e.path().to_string() {
+            k if k == "." => "(top level)".to_string(),
+            k => k,
+        };
+        let inner = e.into_inner();
+        let place = inner.span().map(|span| {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+            format!(" (line {line}, column {column})")
+        });
+        TomlError { key, message: format!("{}{}", inner.message().trim_end().replace('\n', "; "), place.unwrap_or_default()) }
+    })
+}
