@@ -2,52 +2,24 @@
 //! VTK's own reader), an unsteady run with frames at an interval, a run that fails part-way, and
 //! bad input.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use vtkio::model::{Attribute, CellType, DataSet, Piece, UnstructuredGridPiece, VertexNumbers, Vtk};
 
 /// Poiseuille channel 2 × 1 on 16 × 8 cells: 17 × 9 nodes, 256 triangles.
-const POISEUILLE: &str = r#"
-name = "small_poiseuille"
-
-[fluid]
-density = 1.0
-viscosity = 0.1
-
-[mesh]
-rectangle = { width = 2.0, height = 1.0, nx = 16, ny = 8 }
-
-[[boundary]]
-name = "Bottom"
-type = "no_slip"
-
-[[boundary]]
-name = "Top"
-type = "no_slip"
-
-[[boundary]]
-name = "Left"
-type = "parabolic"
-max_velocity = 1.0
-
-[[boundary]]
-name = "Right"
-type = "open"
-pressure = 0.0
-
-[time]
-steady = true
-"#;
+/// The small steady Poiseuille scene of the tests, named.
+fn poiseuille() -> String {
+    format!("name = \"small_poiseuille\"\n{}", common::BASE)
+}
 
 const NODES: usize = 17 * 9;
 const TRIANGLES: usize = 2 * 16 * 8;
 
 /// Folder of one test, emptied.
 fn scratch(test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli").join(test);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::scratch("cli", test)
 }
 
 fn fluid(args: &[&str], cwd: &Path) -> Output {
@@ -136,7 +108,7 @@ fn no_temporary_files(dir: &Path) {
 
 #[test]
 fn poiseuille_run_writes_its_outputs() {
-    let (out, output) = run_scene("poiseuille", POISEUILLE);
+    let (out, output) = run_scene("poiseuille", &poiseuille());
     assert!(output.status.success(), "stderr: {}", text(&output.stderr));
     let stdout = text(&output.stdout);
     assert!(stdout.contains("small_poiseuille: steady after"), "{stdout}");
@@ -206,7 +178,7 @@ fn poiseuille_run_writes_its_outputs() {
 
 #[test]
 fn unsteady_run_writes_frames_at_the_interval() {
-    let scene = POISEUILLE.replace("steady = true", "dt = 0.05\nend_time = 0.3\n\n[porosity]\nregions = [{ x = [0.5, 1.0], y = [0.0, 1.0], value = 0.5 }]\n\n[output]\ninterval = 0.1");
+    let scene = poiseuille().replace("steady = true", "dt = 0.05\nend_time = 0.3\n\n[porosity]\nregions = [{ x = [0.5, 1.0], y = [0.0, 1.0], value = 0.5 }]\n\n[output]\ninterval = 0.1");
     let (out, output) = run_scene("unsteady", &scene);
     assert!(output.status.success(), "stderr: {}", text(&output.stderr));
     let s = summary(&out);
@@ -232,7 +204,7 @@ fn unsteady_run_writes_frames_at_the_interval() {
 
     // A later run into the same folder replaces the series: no stale frame is left behind.
     let dir = out.parent().unwrap();
-    std::fs::write(dir.join("steady.toml"), POISEUILLE).unwrap();
+    std::fs::write(dir.join("steady.toml"), poiseuille()).unwrap();
     std::fs::write(out.join("vtk/notes.txt"), "kept").unwrap();
     let output = fluid(&["run", "steady.toml", "--out", "out", "--quiet"], dir);
     assert!(output.status.success(), "stderr: {}", text(&output.stderr));
@@ -244,7 +216,7 @@ fn unsteady_run_writes_frames_at_the_interval() {
 #[test]
 fn default_output_folder_is_out_slash_name() {
     let dir = scratch("default_out");
-    std::fs::write(dir.join("channel.toml"), POISEUILLE.replace("name = \"small_poiseuille\"\n", "")).unwrap();
+    std::fs::write(dir.join("channel.toml"), poiseuille().replace("name = \"small_poiseuille\"\n", "")).unwrap();
     let output = fluid(&["run", "channel.toml", "--quiet"], &dir);
     assert!(output.status.success(), "stderr: {}", text(&output.stderr));
     assert!(dir.join("out/channel/summary.json").is_file());
@@ -255,7 +227,7 @@ fn default_output_folder_is_out_slash_name() {
 #[test]
 fn a_run_that_breaks_down_keeps_its_outputs() {
     // A prescribed velocity of 1e300 m/s overflows the residual at the first step.
-    let scene = POISEUILLE.replace("max_velocity = 1.0", "max_velocity = 1e300").replace("steady = true", "dt = 0.1\nend_time = 1.0");
+    let scene = poiseuille().replace("max_velocity = 1.0", "max_velocity = 1e300").replace("steady = true", "dt = 0.1\nend_time = 1.0");
     let (out, output) = run_scene("breakdown", &scene);
     assert_eq!(output.status.code(), Some(1));
     let stderr = text(&output.stderr);
@@ -273,13 +245,13 @@ fn a_run_that_breaks_down_keeps_its_outputs() {
 
 #[test]
 fn bad_scenes_exit_with_1_and_a_message() {
-    let (out, output) = run_scene("bad_scene", &POISEUILLE.replace("viscosity = 0.1", "viscosity = -0.1"));
+    let (out, output) = run_scene("bad_scene", &poiseuille().replace("viscosity = 0.1", "viscosity = -0.1"));
     assert_eq!(output.status.code(), Some(1));
     let stderr = text(&output.stderr);
     assert_eq!(stderr.trim_end(), "error: scene.toml: key `fluid.viscosity`: expected a finite value > 0, found -0.1");
     assert!(!out.exists(), "no output folder for a scene that does not load");
 
-    let (_, output) = run_scene("unknown_boundary", &POISEUILLE.replace("name = \"Top\"", "name = \"Lid\""));
+    let (_, output) = run_scene("unknown_boundary", &poiseuille().replace("name = \"Top\"", "name = \"Lid\""));
     assert_eq!(output.status.code(), Some(1));
     let stderr = text(&output.stderr);
     assert!(stderr.starts_with("error: scene.toml: key `boundary[1].name`: expected one of the mesh's boundaries"), "{stderr}");
@@ -342,7 +314,7 @@ fn vtk_own_reader_reads_every_frame() {
         eprintln!("GRAINFLOW_SKIP_PYVTK=1: VTK's own reader not checked");
         return;
     }
-    let scene = POISEUILLE.replace("steady = true", "dt = 0.1\nend_time = 0.3\n\n[output]\ninterval = 0.1");
+    let scene = poiseuille().replace("steady = true", "dt = 0.1\nend_time = 0.3\n\n[output]\ninterval = 0.1");
     let (out, output) = run_scene("pyvtk", &scene);
     assert!(output.status.success(), "stderr: {}", text(&output.stderr));
     let vtk = out.join("vtk");

@@ -1,6 +1,9 @@
 //! Fluid scene files: the example scenes are valid, the reference scene states the defaults, and
 //! each class of error in a scene names the file, the key path and what was expected.
 
+mod common;
+
+use common::BASE;
 use fluid::boundary::Condition;
 use fluid::scene::{LoadedScene, SceneError};
 use std::path::{Path, PathBuf};
@@ -16,42 +19,10 @@ fn test_mesh(name: &str) -> PathBuf {
 /// The fluid scenes of examples/ (the granular scenes there are checked by the granular crate).
 const FLUID_SCENES: [&str; 5] = ["fluid_reference.toml", "cavity_re100.toml", "cavity_re1000.toml", "poiseuille.toml", "porous_channel.toml"];
 
-/// A small valid scene: the Poiseuille channel on 16 × 8 cells, steady.
-const BASE: &str = r#"
-[fluid]
-density = 1.0
-viscosity = 0.1
-
-[mesh]
-rectangle = { width = 2.0, height = 1.0, nx = 16, ny = 8 }
-
-[[boundary]]
-name = "Bottom"
-type = "no_slip"
-
-[[boundary]]
-name = "Top"
-type = "no_slip"
-
-[[boundary]]
-name = "Left"
-type = "parabolic"
-max_velocity = 1.0
-
-[[boundary]]
-name = "Right"
-type = "open"
-
-[time]
-steady = true
-"#;
 
 /// Folder of one test, emptied.
 fn scratch(test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("scenes").join(test);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::scratch("scenes", test)
 }
 
 /// Writes `text` as `DIR/scene.toml` of test `test`, and returns its path.
