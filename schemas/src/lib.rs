@@ -4,3 +4,4 @@
 //! crate of the workspace, so that an external solver needs nothing else.
 
 pub mod files;
+pub mod protocol;
