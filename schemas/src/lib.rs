@@ -5,3 +5,4 @@
 
 pub mod files;
 pub mod protocol;
+pub mod transport;

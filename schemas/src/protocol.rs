@@ -144,7 +144,7 @@ pub const FLAG_FLUID: u32 = 2;
 /// [`Command::flags`]: predictor–corrector step.
 pub const FLAG_PREDICTOR_CORRECTOR: u32 = 4;
 
-/// The coupler's orders (48 bytes).
+/// The coupler's orders (56 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("grainflow::Command")]
@@ -163,6 +163,9 @@ pub struct Command {
     pub disk_count: u32,
     /// Predictor–corrector weight α of f₀ (DESIGN.md §4).
     pub alpha: f64,
+    /// Process id of the coupler: a solver whose coupler is gone stops.
+    pub coupler_pid: u32,
+    pub reserved: u32,
 }
 
 /// [`Status::kind`]: ready for the run (the handshake), done, failed.
@@ -211,6 +214,38 @@ impl Status {
     }
 }
 
+/// The protocol's plain-old-data types: `#[repr(C)]`, `Copy`, every byte initialised (padding is
+/// explicit), so their bytes are their wire and log format.
+pub trait Pod: Copy + 'static {}
+impl Pod for DiskState {}
+impl Pod for DiskForce {}
+impl Pod for ParticlesHeader {}
+impl Pod for ForcesHeader {}
+impl Pod for PorosityHeader {}
+impl Pod for Command {}
+impl Pod for Status {}
+impl Pod for f64 {}
+
+/// The bytes of a slice of protocol values, as sent and recorded.
+pub fn bytes_of<T: Pod>(items: &[T]) -> &[u8] {
+    // SAFETY: T is repr(C) plain data without implicit padding (Pod), so every byte is initialised.
+    unsafe { std::slice::from_raw_parts(items.as_ptr().cast::<u8>(), std::mem::size_of_val(items)) }
+}
+
+/// Protocol values read back from recorded bytes; `None` if the length is not a whole number of
+/// values.
+pub fn from_bytes<T: Pod + Default>(bytes: &[u8]) -> Option<Vec<T>> {
+    let size = std::mem::size_of::<T>();
+    if size == 0 || bytes.len() % size != 0 {
+        return None;
+    }
+    let mut items = vec![T::default(); bytes.len() / size];
+    // SAFETY: the destination has exactly bytes.len() bytes, T is plain data, and any bit
+    // pattern is a valid value of it (integers and floats only).
+    unsafe { std::ptr::copy_nonoverlapping(bytes.as_ptr(), items.as_mut_ptr().cast::<u8>(), bytes.len()) };
+    Some(items)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -224,7 +259,7 @@ mod tests {
         assert_eq!(size_of::<ParticlesHeader>(), 40);
         assert_eq!(size_of::<ForcesHeader>(), 56);
         assert_eq!(size_of::<PorosityHeader>(), 24);
-        assert_eq!(size_of::<Command>(), 48);
+        assert_eq!(size_of::<Command>(), 56);
         assert_eq!(size_of::<Status>(), 264);
         assert_eq!(align_of::<DiskState>(), 8);
     }
