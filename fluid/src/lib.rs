@@ -7,6 +7,7 @@ pub mod element;
 pub mod system;
 pub mod boundary;
 pub mod solver;
+pub mod coupling;
 pub mod scene;
 pub mod output;
 pub mod run;

@@ -88,6 +88,46 @@ pub struct Fluid {
     pub steps: u64,
 }
 
+/// A snapshot of everything of a [`Fluid`] that evolves (for the predictor–corrector: step,
+/// restore, step again). Restoring it makes the next steps identical to those after the snapshot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FluidState {
+    pub x: Vec<f64>,
+    pub phi: Vec<f64>,
+    pub phi_old: Vec<f64>,
+    pub force: Vec<[f64; 2]>,
+    pub time: f64,
+    pub steps: u64,
+    /// Target of the pinned pressure of a closed domain (moved by every zero-mean shift).
+    pinned_pressure: f64,
+}
+
+impl Fluid {
+    /// The evolving state, copied.
+    pub fn state(&self) -> FluidState {
+        FluidState {
+            x: self.x.clone(),
+            phi: self.phi.clone(),
+            phi_old: self.phi_old.clone(),
+            force: self.force.clone(),
+            time: self.time,
+            steps: self.steps,
+            pinned_pressure: self.constraints.value[dof(0, 2)],
+        }
+    }
+
+    /// Returns to a state taken by [`Fluid::state`] on this fluid.
+    pub fn restore(&mut self, state: &FluidState) {
+        self.x.clone_from(&state.x);
+        self.phi.clone_from(&state.phi);
+        self.phi_old.clone_from(&state.phi_old);
+        self.force.clone_from(&state.force);
+        self.time = state.time;
+        self.steps = state.steps;
+        self.constraints.value[dof(0, 2)] = state.pinned_pressure;
+    }
+}
+
 impl Fluid {
     /// Sets up the solver on `mesh` with the boundary conditions, at rest, with φ = 1.
     pub fn initialize(mut mesh: Mesh, physics: Physics, newton: NewtonSettings, conditions: &[BoundaryCondition]) -> Result<Self, FluidError> {

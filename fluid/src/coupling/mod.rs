@@ -1,0 +1,177 @@
+//! The fluid side of the fluid–grain coupling (DESIGN.md §3–4), as a library for the fluid's
+//! co-simulation adapter: porosity on the mesh from the disks before a fluid step
+//! ([`Coupling::porosity_from`]), and after it the force on every disk and their reaction on the
+//! fluid ([`Coupling::forces_on`]). No transport here: the adapter moves
+//! [`DiskState`]s in and [`DiskForce`]s out.
+//!
+//! Order of one coupled step on the fluid side: `porosity_from(disks)` → `fluid.advance(dt)` →
+//! `forces_on(disks, dt)` (writes the forces and `fluid.force`, the reaction used by the next
+//! step). With the predictor–corrector, [`Coupling::reaction`] spreads blended forces.
+
+pub mod drag;
+pub mod forces;
+pub mod locator;
+pub mod overlap;
+pub mod porosity;
+
+use crate::mesh::Mesh;
+use crate::solver::{Fluid, FluidError};
+use drag::{DragExponent, DragLaw};
+use locator::{Location, Locator};
+use porosity::{Kernel, PorosityMethod, PorosityReport};
+use schemas::protocol::{DiskForce, DiskState};
+use serde::{Deserialize, Serialize};
+
+/// Coupling options of a scene.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CouplingSettings {
+    /// `"lumped"` (default) or `"exact"`.
+    pub porosity: PorosityMethod,
+    /// Nodal porosity is clamped to [min_porosity, 1] (default 0.2).
+    pub min_porosity: f64,
+    /// `"di_felice"` (default) or `{ fixed = 1.8 }`.
+    pub drag_exponent: DragExponent,
+}
+
+impl Default for CouplingSettings {
+    fn default() -> Self {
+        Self { porosity: PorosityMethod::default(), min_porosity: 0.2, drag_exponent: DragExponent::default() }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CouplingError {
+    #[error("disk {disk}: its centre ({}, {}) m is outside the fluid mesh", position[0], position[1])]
+    Outside { disk: usize, position: [f64; 2] },
+    #[error("disk {disk}: {field} is {value} (expected {expected})")]
+    Invalid { disk: usize, field: &'static str, value: f64, expected: &'static str },
+    #[error("{disks} disk states but {forces} force slots")]
+    Count { disks: usize, forces: usize },
+    #[error(transparent)]
+    Fluid(#[from] FluidError),
+}
+
+/// Totals of one force evaluation (N/m): Σ_p F_drag, Σ_p F_pressure (the fluid receives minus
+/// their sum), and the largest particle Reynolds number ρ_f |u − u_f| d_p / η.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ForceReport {
+    pub drag: [f64; 2],
+    pub pressure: [f64; 2],
+    pub max_reynolds: f64,
+}
+
+/// Set-up and work space of the coupling on one mesh.
+pub struct Coupling {
+    pub settings: CouplingSettings,
+    locator: Locator,
+    /// ∫N_i dΩ per node (m²).
+    nodal_area: Vec<f64>,
+    locations: Vec<Location>,
+    kernel: Kernel,
+    phi: Vec<f64>,
+}
+
+impl Coupling {
+    /// Bucket grid and lumped nodal areas ∫N_i dΩ = Σ_{e ∋ i} A_e / 3 of `mesh`.
+    pub fn new(mesh: &Mesh, settings: CouplingSettings) -> Self {
+        let mut nodal_area = vec![0.0; mesh.nodes.len()];
+        for (e, t) in mesh.triangles.iter().enumerate() {
+            for &n in t {
+                nodal_area[n as usize] += mesh.area(e) / 3.0;
+            }
+        }
+        Self { settings, locator: Locator::new(mesh), nodal_area, locations: Vec::new(), kernel: Kernel::default(), phi: vec![1.0; mesh.nodes.len()] }
+    }
+
+    pub fn locator(&self) -> &Locator {
+        &self.locator
+    }
+
+    pub fn nodal_area(&self) -> &[f64] {
+        &self.nodal_area
+    }
+
+    /// Nodal porosity of `disks` into `phi` ([`porosity::nodal_porosity`] with the settings'
+    /// method and clamp).
+    pub fn porosity(&mut self, mesh: &Mesh, disks: &[DiskState], phi: &mut [f64]) -> Result<PorosityReport, CouplingError> {
+        self.spread(mesh, disks)?;
+        Ok(porosity::nodal_porosity(&self.kernel, disks, &self.nodal_area, self.settings.min_porosity, phi))
+    }
+
+    /// Before a fluid step: the porosity of `disks` becomes the fluid's φ for the step (the
+    /// current one becomes φⁿ, [`Fluid::set_porosity`]).
+    pub fn porosity_from(&mut self, fluid: &mut Fluid, disks: &[DiskState]) -> Result<PorosityReport, CouplingError> {
+        let mut phi = std::mem::take(&mut self.phi);
+        let result = self.porosity(&fluid.mesh, disks, &mut phi).and_then(|report| {
+            fluid.set_porosity(&phi)?;
+            Ok(report)
+        });
+        self.phi = phi;
+        result
+    }
+
+    /// After a fluid step of length `dt`: the force on every disk into `forces`
+    /// ([`forces::disk_force`] with the fluid's gravity, density and viscosity) and their
+    /// reaction into `fluid.force` ([`forces::reaction_density`]).
+    pub fn forces_on(&mut self, fluid: &mut Fluid, disks: &[DiskState], dt: f64, forces: &mut [DiskForce]) -> Result<ForceReport, CouplingError> {
+        if disks.len() != forces.len() {
+            return Err(CouplingError::Count { disks: disks.len(), forces: forces.len() });
+        }
+        self.spread(&fluid.mesh, disks)?;
+        let law = DragLaw { rho: fluid.physics.rho, eta: fluid.physics.eta, exponent: self.settings.drag_exponent };
+        let mut report = ForceReport::default();
+        for ((disk, location), force) in disks.iter().zip(&self.locations).zip(forces.iter_mut()) {
+            let at = forces::fluid_at(fluid, location);
+            *force = forces::disk_force(disk, &at, &law, fluid.physics.gravity, dt);
+            for c in 0..2 {
+                report.drag[c] += force.drag[c];
+                report.pressure[c] += force.pressure[c];
+            }
+            let slip = (disk.velocity[0] - at.velocity[0]).hypot(disk.velocity[1] - at.velocity[1]);
+            report.max_reynolds = report.max_reynolds.max(law.reynolds(slip, 2.0 * disk.radius));
+        }
+        forces::reaction_density(&self.kernel, forces, &self.nodal_area, &mut fluid.force);
+        Ok(report)
+    }
+
+    /// The reaction of `forces` acting on `disks` as a nodal force density into `density`
+    /// (e.g. the predictor–corrector's α f₀ + (1 − α) f₁ on the fluid).
+    pub fn reaction(&mut self, mesh: &Mesh, disks: &[DiskState], forces: &[DiskForce], density: &mut [[f64; 2]]) -> Result<(), CouplingError> {
+        if disks.len() != forces.len() {
+            return Err(CouplingError::Count { disks: disks.len(), forces: forces.len() });
+        }
+        self.spread(mesh, disks)?;
+        forces::reaction_density(&self.kernel, forces, &self.nodal_area, density);
+        Ok(())
+    }
+
+    /// Checks and locates every disk, and builds the kernel of the settings' method.
+    fn spread(&mut self, mesh: &Mesh, disks: &[DiskState]) -> Result<(), CouplingError> {
+        self.locations.clear();
+        for (p, disk) in disks.iter().enumerate() {
+            check(p, disk)?;
+            let location = self.locator.locate(disk.position).ok_or(CouplingError::Outside { disk: p, position: disk.position })?;
+            self.locations.push(location);
+        }
+        self.kernel.build(mesh, &self.locator, self.settings.porosity, disks, &self.locations);
+        Ok(())
+    }
+}
+
+/// Refuses a disk state the coupling cannot use: non-finite position or velocity, radius or
+/// volume not positive and finite, inverse mass negative or not finite (0: immobile).
+fn check(disk: usize, d: &DiskState) -> Result<(), CouplingError> {
+    let finite = [("x", d.position[0]), ("y", d.position[1]), ("velocity x", d.velocity[0]), ("velocity y", d.velocity[1])];
+    if let Some(&(field, value)) = finite.iter().find(|(_, v)| !v.is_finite()) {
+        return Err(CouplingError::Invalid { disk, field, value, expected: "a finite value" });
+    }
+    let positive = [("radius", d.radius), ("volume", d.volume)];
+    if let Some(&(field, value)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+        return Err(CouplingError::Invalid { disk, field, value, expected: "a finite value > 0" });
+    }
+    if !(d.inverse_mass.is_finite() && d.inverse_mass >= 0.0) {
+        return Err(CouplingError::Invalid { disk, field: "inverse mass", value: d.inverse_mass, expected: "a finite value ≥ 0, 0 for an immobile disk" });
+    }
+    Ok(())
+}
