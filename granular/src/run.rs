@@ -34,63 +34,120 @@ pub enum RunError {
     Diverged { time: f64, reason: String, out: PathBuf },
 }
 
+/// The granular participant of a run: `initialize` (prepare or load the column, open the gate,
+/// write frame 0) → `advance(dt)` per control or coupled step → `finalize` (last frame,
+/// mobility, `summary.json`). A dry run drives it to rest; the coupler drives it step by step.
+pub struct Participant {
+    pub loaded: LoadedScene,
+    pub world: World,
+    pub out: PathBuf,
+    r_i: f64,
+    initial: Initial,
+    vtk: VtkSeries,
+    pub steps: u64,
+    preparation_seconds: f64,
+    stages: Vec<crate::scene::PreparationStage>,
+    started: Instant,
+}
+
+impl Participant {
+    /// Prepares the scene's column (with a spinner unless `quiet`), writes `scene.toml`,
+    /// `packing.json`, the walls and frame 0, and opens the gate: t = 0 of the collapse.
+    pub fn initialize(loaded: &LoadedScene, out: &Path, quiet: bool) -> Result<Self, RunError> {
+        std::fs::create_dir_all(out).map_err(|source| RunError::Io { path: out.to_path_buf(), source })?;
+        write_file(&out.join("scene.toml"), loaded.resolved_toml().as_bytes())?;
+        let scene = &loaded.scene;
+        let prep_bar = spinner(quiet);
+        let prepared = build_world(loaded, &mut |stage, w| {
+            prep_bar.set_message(format!("preparing: {stage} t = {:.3} s, {} contacts, KE/m = {:.2e} J/kg", w.time, w.contacts.len(), w.specific_kinetic_energy()));
+            prep_bar.tick();
+        })?;
+        prep_bar.finish_and_clear();
+        let mut world = prepared.world;
+        Packing::from_world(&world).write(&out.join("packing.json")).map_err(|source| RunError::Io { path: out.join("packing.json"), source })?;
+        world.time = 0.0;
+        world.stats = Default::default();
+        open_gate(&mut world, prepared.gate, scene.gate.lift_velocity);
+        let initial = snapshot(&world, prepared.r_i, scene.output.histogram_bin);
+        let mut vtk = VtkSeries::create(out)?;
+        vtk.write_walls(&world)?;
+        vtk.write_frame(&world)?;
+        Ok(Self {
+            loaded: loaded.clone(),
+            world,
+            out: out.to_path_buf(),
+            r_i: prepared.r_i,
+            initial,
+            vtk,
+            steps: 0,
+            preparation_seconds: prepared.preparation_seconds,
+            stages: prepared.stages,
+            started: Instant::now(),
+        })
+    }
+
+    /// One step of `dt` in the sub-steps of the rule of DESIGN.md §2, with the external loads
+    /// currently set on the world. A non-finite state is an error (the files so far stay valid).
+    pub fn advance(&mut self, dt: f64) -> Result<u32, RunError> {
+        let n = self.world.advance(dt);
+        self.steps += 1;
+        match breakdown(&self.world) {
+            Some(reason) => Err(RunError::Diverged { time: self.world.time, reason, out: self.out.clone() }),
+            None => Ok(n),
+        }
+    }
+
+    pub fn write_frame(&mut self) -> Result<(), RunError> {
+        Ok(self.vtk.write_frame(&self.world)?)
+    }
+
+    /// Writes the last frame and `summary.json` (status: `rest`, `max_time` or the failure).
+    pub fn finalize(&mut self, status: String) -> Result<Summary, RunError> {
+        let collapse_seconds = self.started.elapsed().as_secs_f64();
+        self.vtk.write_frame(&self.world)?;
+        let mut summary = summarise(&self.loaded, &self.world, &self.initial, status, self.steps, self.preparation_seconds, collapse_seconds);
+        summary.preparation = self.stages.clone();
+        summary.set_mobility(&Mobility::measure(&self.world, self.r_i, link_gap(&self.world)));
+        let text = serde_json::to_string_pretty(&summary).expect("a summary always serialises");
+        write_file(&self.out.join("summary.json"), text.as_bytes())?;
+        Ok(summary)
+    }
+}
+
 /// Runs a dry scene to rest (or to `time.max_time`) and returns its summary.
 pub fn run(loaded: &LoadedScene, options: &RunOptions) -> Result<Summary, RunError> {
-    let out = &options.out;
-    std::fs::create_dir_all(out).map_err(|source| RunError::Io { path: out.clone(), source })?;
-    write_file(&out.join("scene.toml"), loaded.resolved_toml().as_bytes())?;
+    let mut p = Participant::initialize(loaded, &options.out, options.quiet)?;
     let scene = &loaded.scene;
-
-    let prep_bar = spinner(options.quiet);
-    let mut prepared = build_world(loaded, &mut |stage, w| {
-        prep_bar.set_message(format!("preparing: {stage} t = {:.3} s, {} contacts, KE/m = {:.2e} J/kg", w.time, w.contacts.len(), w.specific_kinetic_energy()));
-        prep_bar.tick();
-    })?;
-    prep_bar.finish_and_clear();
-    let world = &mut prepared.world;
-    Packing::from_world(world).write(&out.join("packing.json")).map_err(|source| RunError::Io { path: out.join("packing.json"), source })?;
-
-    // t = 0 of the collapse: the gate opens.
-    world.time = 0.0;
-    world.stats = Default::default();
-    open_gate(world, prepared.gate, scene.gate.lift_velocity);
-    let initial = snapshot(world, prepared.r_i, scene.output.histogram_bin);
-    let mut vtk = VtkSeries::create(out)?;
-    vtk.write_walls(world)?;
-    vtk.write_frame(world)?;
-
     let bar = collapse_bar(options.quiet, scene.time.max_time);
     let criterion = RestCriterion { dt: scene.time.dt, rest_energy: scene.time.rest_energy, min_duration: scene.time.min_time, max_duration: scene.time.max_time };
     let start = Instant::now();
-    let mut steps = 0u64;
     let mut next_frame = scene.output.interval;
-    let outcome = world.advance_until_rest(&criterion, |w| -> Result<(), RunError> {
-        steps += 1;
-        if let Some(reason) = breakdown(w) {
-            return Err(RunError::Diverged { time: w.time, reason, out: out.clone() });
+    let outcome = loop {
+        if let Err(e) = p.advance(criterion.dt) {
+            break Err(e);
         }
+        let w = &p.world;
         if scene.output.interval > 0.0 && w.time >= next_frame - 1e-12 {
-            vtk.write_frame(w)?;
+            if let Err(e) = p.write_frame() {
+                break Err(e);
+            }
             next_frame += scene.output.interval;
         }
+        let w = &p.world;
         bar.set_position((w.time * 1e3) as u64);
         let rate = w.stats.sub_steps as f64 / start.elapsed().as_secs_f64().max(1e-9);
         bar.set_message(format!("{:.0} sub-steps/s, {} contacts, KE/m = {:.2e} J/kg", rate, w.contacts.len(), w.specific_kinetic_energy()));
-        Ok(())
-    });
-    let collapse_seconds = start.elapsed().as_secs_f64();
+        if let Some(rest) = criterion.stop(w.time, w.specific_kinetic_energy()) {
+            break Ok(rest);
+        }
+    };
     bar.finish_and_clear();
     let status = match &outcome {
         Ok(true) => "rest".to_string(),
         Ok(false) => "max_time".to_string(),
         Err(e) => format!("failed: {e}"),
     };
-    vtk.write_frame(world)?;
-    let mut summary = summarise(loaded, world, &initial, status, steps, prepared.preparation_seconds, collapse_seconds);
-    summary.preparation = prepared.stages.clone();
-    summary.set_mobility(&Mobility::measure(world, prepared.r_i, link_gap(world)));
-    let text = serde_json::to_string_pretty(&summary).expect("a summary always serialises");
-    write_file(&out.join("summary.json"), text.as_bytes())?;
+    let summary = p.finalize(status)?;
     outcome.map(|_| summary)
 }
 

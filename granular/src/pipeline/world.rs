@@ -78,6 +78,10 @@ pub struct World {
     pub last_dt: f64,
     pub time: f64,
     pub stats: StepStats,
+    /// Force (N/m) and torque (N·m/m) on each body from outside the contact problem, held
+    /// constant over the sub-steps of a coupled step (the fluid's); empty when there is none.
+    pub external_force: Vec<Vec2>,
+    pub external_torque: Vec<f64>,
 }
 
 impl World {
@@ -95,6 +99,8 @@ impl World {
             last_dt: 0.0,
             time: 0.0,
             stats: StepStats::default(),
+            external_force: Vec::new(),
+            external_torque: Vec::new(),
         }
     }
 
@@ -181,12 +187,18 @@ impl World {
         }
     }
 
-    /// u_free = u + Δt g for dynamic bodies (kinematic bodies keep their prescribed velocity).
+    /// u_free = u + Δt (g + F_ext/m), ω_free = ω + Δt T_ext/I for dynamic bodies (kinematic
+    /// bodies keep their prescribed velocity).
     pub fn free_velocity(&mut self, dt: f64) {
-        for k in 0..self.bodies.len() {
-            if self.bodies.is_dynamic(k) {
-                self.bodies.velocity[k] += self.gravity * dt;
+        let b = &mut self.bodies;
+        for k in 0..b.len() {
+            if b.is_dynamic(k) {
+                b.velocity[k] += self.gravity * dt;
             }
+        }
+        for (k, (force, torque)) in self.external_force.iter().zip(&self.external_torque).enumerate() {
+            b.velocity[k] += force * (b.inv_mass[k] * dt);
+            b.omega[k] += torque * b.inv_inertia[k] * dt;
         }
     }
 
@@ -279,13 +291,23 @@ impl World {
         loop {
             self.advance(c.dt);
             on_step(self)?;
-            let elapsed = self.time - start;
-            if elapsed >= c.min_duration && self.specific_kinetic_energy() < c.rest_energy {
-                return Ok(true);
+            if let Some(rest) = c.stop(self.time - start, self.specific_kinetic_energy()) {
+                return Ok(rest);
             }
-            if elapsed >= c.max_duration - 0.5 * c.dt {
-                return Ok(false);
-            }
+        }
+    }
+}
+
+impl RestCriterion {
+    /// After `elapsed` seconds with kinetic energy `energy` per unit mass (J/kg): `Some(true)` at
+    /// rest, `Some(false)` out of time, `None` to go on.
+    pub fn stop(&self, elapsed: f64, energy: f64) -> Option<bool> {
+        if elapsed >= self.min_duration && energy < self.rest_energy {
+            Some(true)
+        } else if elapsed >= self.max_duration - 0.5 * self.dt {
+            Some(false)
+        } else {
+            None
         }
     }
 }

@@ -1,0 +1,105 @@
+//! What the granular solver gives the fluid and takes from it (DESIGN.md §4, docs/protocol.md):
+//! per-disk state out, per-disk interaction forces in, turned into a force and a torque on each
+//! grain that are held constant over the coupled step's sub-steps.
+
+use crate::geometry::Vec2;
+use crate::pipeline::World;
+use schemas::protocol::{DiskForce, DiskState};
+use std::f64::consts::PI;
+
+/// The state of every disk: centre, velocity of the centre u + ω × r, its grain's ω, radius,
+/// volume π r² · `volume_scale`, and the inverse of its share of the grain's mass,
+/// 1/m_k = 1/(m_grain · r_k² / Σ_j r_j²) (the mass its drag acts on in the implicit scheme).
+pub fn disk_states(world: &World, volume_scale: f64) -> Vec<DiskState> {
+    let (b, d) = (&world.bodies, &world.disks);
+    let mut grain_area = vec![0.0; b.len()];
+    for i in 0..d.len() {
+        grain_area[d.body[i] as usize] += PI * d.radius[i] * d.radius[i];
+    }
+    (0..d.len())
+        .map(|i| {
+            let k = d.body[i] as usize;
+            let r = d.world[i] - b.position[k];
+            let u = b.velocity[k] + Vec2::new(-r.y, r.x) * b.omega[k];
+            let area = PI * d.radius[i] * d.radius[i];
+            DiskState {
+                position: [d.world[i].x, d.world[i].y],
+                velocity: [u.x, u.y],
+                angular_velocity: b.omega[k],
+                radius: d.radius[i],
+                volume: area * volume_scale,
+                inverse_mass: b.inv_mass[k] * grain_area[k] / area,
+                grain: k as u32,
+                reserved: 0,
+                grain_position: [b.position[k].x, b.position[k].y],
+            }
+        })
+        .collect()
+}
+
+/// Sets each grain's external load from the disks' interaction forces: F_k = Σ_{i∈k} f_i and
+/// T_k = Σ_{i∈k} (x_i − x_k) × f_i, with f_i = drag + pressure force at the disk's centre.
+pub fn set_fluid_forces(world: &mut World, forces: &[DiskForce]) {
+    let n = world.bodies.len();
+    world.external_force = vec![Vec2::zeros(); n];
+    world.external_torque = vec![0.0; n];
+    for (i, f) in forces.iter().enumerate() {
+        let k = world.disks.body[i] as usize;
+        let force = Vec2::new(f.drag[0] + f.pressure[0], f.drag[1] + f.pressure[1]);
+        let r = world.disks.world[i] - world.bodies.position[k];
+        world.external_force[k] += force;
+        world.external_torque[k] += r.x * force.y - r.y * force.x;
+    }
+}
+
+/// The total force of the fluid on the grains, Σ_i f_i (N/m): the momentum the fluid must lose.
+pub fn total_force(forces: &[DiskForce]) -> [f64; 2] {
+    forces.iter().fold([0.0; 2], |acc, f| [acc[0] + f.drag[0] + f.pressure[0], acc[1] + f.drag[1] + f.pressure[1]])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::{SolverMethod, SolverSettings};
+    use crate::pipeline::{FrictionTable, WorldSettings};
+
+    fn rod() -> World {
+        let solver = SolverSettings { method: SolverMethod::Queue, tolerance: 1e-6, max_work_per_contact: 300 };
+        let settings = WorldSettings { solver, alert_distance: 1e-3, max_halvings: 4, max_displacement_fraction: 0.125, min_substeps: 1 };
+        let mut w = World::empty(FrictionTable::new(1), Vec2::zeros(), settings);
+        let disks: Vec<(Vec2, f64)> = (0..3).map(|i| (Vec2::new(2e-3 * i as f64, 0.0), 1e-3)).collect();
+        w.add_grain(Vec2::new(0.1, 0.2), 0.3, &disks, 2000.0, 0);
+        w
+    }
+
+    #[test]
+    fn disk_masses_add_up_to_the_grain_and_velocities_are_rigid() {
+        let mut w = rod();
+        w.bodies.velocity[0] = Vec2::new(0.5, -0.2);
+        w.bodies.omega[0] = 3.0;
+        let states = disk_states(&w, 1.0);
+        let mass: f64 = states.iter().map(|s| 1.0 / s.inverse_mass).sum();
+        assert!((mass - w.bodies.mass[0]).abs() <= 1e-14 * mass);
+        for s in &states {
+            let r = [s.position[0] - s.grain_position[0], s.position[1] - s.grain_position[1]];
+            assert!((s.velocity[0] - (0.5 - 3.0 * r[1])).abs() < 1e-15);
+            assert!((s.velocity[1] - (-0.2 + 3.0 * r[0])).abs() < 1e-15);
+        }
+    }
+
+    /// A force on the end disk only gives the grain that force and the torque r × f; one
+    /// free-velocity stage then changes u by Δt F/m and ω by Δt T/I exactly.
+    #[test]
+    fn an_off_centre_force_gives_force_and_torque() {
+        let mut w = rod();
+        let mut forces = vec![DiskForce::default(); 3];
+        forces[2] = DiskForce { drag: [0.0, 1e-3], pressure: [0.0, 1e-3] };
+        set_fluid_forces(&mut w, &forces);
+        let r = w.disks.world[2] - w.bodies.position[0];
+        assert_eq!(w.external_force[0], Vec2::new(0.0, 2e-3));
+        assert!((w.external_torque[0] - r.x * 2e-3).abs() < 1e-18);
+        w.free_velocity(1e-3);
+        assert!((w.bodies.velocity[0].y - 1e-3 * 2e-3 / w.bodies.mass[0]).abs() < 1e-15);
+        assert!((w.bodies.omega[0] - 1e-3 * r.x * 2e-3 / w.bodies.inertia[0]).abs() < 1e-12);
+    }
+}
