@@ -4,8 +4,43 @@
 
 use crate::geometry::Vec2;
 use crate::pipeline::World;
+use crate::run::{breakdown, Participant, RunError};
 use schemas::protocol::{DiskForce, DiskState};
 use std::f64::consts::PI;
+
+/// What one coupled step of the grains did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct GrainStep {
+    pub substeps: u32,
+    /// Sub-steps accepted without a converged contact solve.
+    pub unconverged: u32,
+}
+
+impl Participant {
+    /// One coupled step of `dt` with the fluid's `forces` held constant over its sub-steps
+    /// (`None`: a dry step).
+    pub fn advance_coupled(&mut self, forces: Option<&[DiskForce]>, dt: f64) -> Result<GrainStep, RunError> {
+        match forces {
+            Some(f) => set_fluid_forces(&mut self.world, f),
+            None => self.world.external_force.clear(),
+        }
+        let unconverged = self.world.stats.unconverged;
+        let substeps = self.advance(dt)?;
+        Ok(GrainStep { substeps, unconverged: (self.world.stats.unconverged - unconverged) as u32 })
+    }
+
+    /// The predictor of the predictor–corrector (DESIGN.md §4): the disk states a copy of the
+    /// world reaches after `dt` with `forces`; the world itself is left as it was.
+    pub fn predict(&self, forces: &[DiskForce], dt: f64, volume_scale: f64) -> Result<Vec<DiskState>, RunError> {
+        let mut world = self.world.clone();
+        set_fluid_forces(&mut world, forces);
+        world.advance(dt);
+        match breakdown(&world) {
+            Some(reason) => Err(RunError::Diverged { time: world.time, reason: format!("prediction: {reason}"), out: self.out.clone() }),
+            None => Ok(disk_states(&world, volume_scale)),
+        }
+    }
+}
 
 /// The state of every disk: centre, velocity of the centre u + ω × r, its grain's ω, radius,
 /// volume π r² · `volume_scale`, and the inverse of its share of the grain's mass,

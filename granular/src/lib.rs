@@ -6,6 +6,7 @@
 //! [`scene`] (scene files and column preparation), [`measure`] (mobility, orientations),
 //! [`output`] (VTK, summaries, packings) and [`run`] (a whole run with its progress bar).
 
+pub mod adapter;
 pub mod coupling;
 pub mod dynamics;
 pub mod geometry;

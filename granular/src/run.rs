@@ -51,9 +51,10 @@ pub struct Participant {
 }
 
 impl Participant {
-    /// Prepares the scene's column (with a spinner unless `quiet`), writes `scene.toml`,
-    /// `packing.json`, the walls and frame 0, and opens the gate: t = 0 of the collapse.
-    pub fn initialize(loaded: &LoadedScene, out: &Path, quiet: bool) -> Result<Self, RunError> {
+    /// Prepares the scene's column (with a spinner unless `quiet`), writes `scene.toml` and
+    /// `packing.json` into `out`, the walls and frame 0 into `vtk_root/vtk`, and opens the gate:
+    /// t = 0 of the collapse.
+    pub fn initialize(loaded: &LoadedScene, out: &Path, vtk_root: &Path, quiet: bool) -> Result<Self, RunError> {
         std::fs::create_dir_all(out).map_err(|source| RunError::Io { path: out.to_path_buf(), source })?;
         write_file(&out.join("scene.toml"), loaded.resolved_toml().as_bytes())?;
         let scene = &loaded.scene;
@@ -69,7 +70,7 @@ impl Participant {
         world.stats = Default::default();
         open_gate(&mut world, prepared.gate, scene.gate.lift_velocity);
         let initial = snapshot(&world, prepared.r_i, scene.output.histogram_bin);
-        let mut vtk = VtkSeries::create(out)?;
+        let mut vtk = VtkSeries::create(vtk_root)?;
         vtk.write_walls(&world)?;
         vtk.write_frame(&world)?;
         Ok(Self {
@@ -116,7 +117,7 @@ impl Participant {
 
 /// Runs a dry scene to rest (or to `time.max_time`) and returns its summary.
 pub fn run(loaded: &LoadedScene, options: &RunOptions) -> Result<Summary, RunError> {
-    let mut p = Participant::initialize(loaded, &options.out, options.quiet)?;
+    let mut p = Participant::initialize(loaded, &options.out, &options.out, options.quiet)?;
     let scene = &loaded.scene;
     let bar = collapse_bar(options.quiet, scene.time.max_time);
     let criterion = RestCriterion { dt: scene.time.dt, rest_energy: scene.time.rest_energy, min_duration: scene.time.min_time, max_duration: scene.time.max_time };
@@ -167,7 +168,7 @@ fn open_gate(world: &mut World, gate: usize, lift_velocity: f64) {
 }
 
 /// A non-finite state, reported instead of written on.
-fn breakdown(world: &World) -> Option<String> {
+pub(crate) fn breakdown(world: &World) -> Option<String> {
     let k = (0..world.bodies.len()).find(|&k| !(world.bodies.position[k].iter().all(|v| v.is_finite()) && world.bodies.velocity[k].iter().all(|v| v.is_finite())))?;
     Some(format!("body {k} has a non-finite position or velocity"))
 }

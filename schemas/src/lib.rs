@@ -5,4 +5,6 @@
 
 pub mod files;
 pub mod protocol;
+pub mod record;
+pub mod session;
 pub mod transport;

@@ -84,7 +84,7 @@ pub struct ParticlesHeader {
     pub phase: u32,
     /// Number of disks in the slice (read it from here, not from the slice's byte length).
     pub count: u32,
-    /// Kinetic energy of the grains (J/m).
+    /// Kinetic energy of the grains per unit mass (J/kg), the measure of the rest criterion.
     pub kinetic_energy: f64,
     /// Granular sub-steps taken in the step, and of them how many did not converge.
     pub substeps: u32,

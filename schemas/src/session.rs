@@ -1,0 +1,148 @@
+//! A solver's side of the protocol (docs/protocol.md): connect (ports, heartbeat, READY, wait for
+//! START), then wait for commands and for the other solver's messages while watching for an
+//! ABORT and for the coupler's death, and report DONE or FAILED at the end. A solver adapter is
+//! its physics between these calls.
+
+use crate::protocol::{Command, Role, Status, COMMAND_ABORT, COMMAND_START, PROTOCOL_VERSION, STATUS_DONE, STATUS_FAILED, STATUS_READY};
+use crate::transport::{Heartbeat, Interrupted, Link, TransportError};
+use std::time::{Duration, Instant};
+
+/// How often a waiting solver checks that its coupler is alive: a dead coupler is noticed
+/// within this interval (well under the one second of the liveness contract).
+pub const POLL: Duration = Duration::from_millis(100);
+
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error("the coupler (pid {0}) is gone")]
+    CouplerGone(u32),
+    #[error("interrupted by a signal (SIGINT or SIGTERM)")]
+    Interrupted,
+    #[error("the coupler aborted the run")]
+    Aborted,
+    #[error("no START command from the coupler within {0:?}")]
+    StartTimeout(Duration),
+    #[error("protocol error: {0}")]
+    Protocol(String),
+}
+
+impl From<Interrupted> for SessionError {
+    fn from(_: Interrupted) -> Self {
+        SessionError::Interrupted
+    }
+}
+
+/// An open session of one solver in run `run`.
+pub struct Session {
+    pub link: Link,
+    /// The coupler's START command (disk count, α, the coupler's pid).
+    pub start: Command,
+    _heartbeat: Heartbeat,
+}
+
+impl Session {
+    /// Opens the run's ports, starts the heartbeat, reports READY with the solver's disk and
+    /// node counts, and waits up to `timeout` for the coupler's START (a wrong protocol version
+    /// in it is an error).
+    pub fn connect(run: &str, role: Role, disk_count: u32, node_count: u32, description: &str, timeout: Duration) -> Result<Self, SessionError> {
+        let link = Link::open(run, role)?;
+        let heartbeat = Heartbeat::start(run, role)?;
+        let mut ready = Status::new(role, STATUS_READY, 0, description);
+        ready.disk_count = disk_count;
+        ready.node_count = node_count;
+        link.send_status(ready)?;
+        let deadline = Instant::now() + timeout;
+        let start = loop {
+            if let Some(command) = link.receive_command()? {
+                break command;
+            }
+            if Instant::now() >= deadline {
+                return Err(SessionError::StartTimeout(timeout));
+            }
+            link.wait(POLL)?;
+        };
+        if start.protocol_version != PROTOCOL_VERSION {
+            return Err(SessionError::Protocol(format!("the coupler speaks protocol version {}, this solver {PROTOCOL_VERSION}", start.protocol_version)));
+        }
+        match start.kind {
+            COMMAND_START => Ok(Self { link, start, _heartbeat: heartbeat }),
+            COMMAND_ABORT => Err(SessionError::Aborted),
+            kind => Err(SessionError::Protocol(format!("expected the START command (kind {COMMAND_START}), got kind {kind}"))),
+        }
+    }
+
+    /// The coupler's next command; an ABORT is [`SessionError::Aborted`].
+    pub fn next_command(&self) -> Result<Command, SessionError> {
+        let command = self.poll(|link| link.receive_command())?;
+        match command.kind {
+            COMMAND_ABORT => Err(SessionError::Aborted),
+            _ => Ok(command),
+        }
+    }
+
+    /// Waits for `what` (e.g. `|l| l.receive_forces()`); a command arriving meanwhile is an
+    /// ABORT or a protocol error naming `label`.
+    pub fn wait_for<T>(&self, label: &str, mut take: impl FnMut(&Link) -> Result<Option<T>, TransportError>) -> Result<T, SessionError> {
+        let link = &self.link;
+        self.poll(
+            |_| {
+                if let Some(command) = link.receive_command()? {
+                    return Ok(Some(Err(command)));
+                }
+                Ok(take(link)?.map(Ok))
+            })?
+        .or_else(|command| match command.kind {
+            COMMAND_ABORT => Err(SessionError::Aborted),
+            kind => Err(SessionError::Protocol(format!("command of kind {kind} for step {} while waiting for {label}", command.step))),
+        })
+    }
+
+    /// Sleeps on the wake listener until `take` yields, checking the coupler every [`POLL`].
+    fn poll<T>(&self, mut take: impl FnMut(&Link) -> Result<Option<T>, TransportError>) -> Result<T, SessionError> {
+        loop {
+            if let Some(value) = take(&self.link)? {
+                return Ok(value);
+            }
+            self.link.wait(POLL)?;
+            if !alive(self.start.coupler_pid) {
+                return Err(SessionError::CouplerGone(self.start.coupler_pid));
+            }
+        }
+    }
+
+    /// Reports a clean end after step `step`.
+    pub fn done(&self, step: u64, text: &str) -> Result<(), SessionError> {
+        Ok(self.link.send_status(Status::new(self.link.role, STATUS_DONE, step, text))?)
+    }
+
+    /// Reports a failure (best effort: the coupler may be gone).
+    pub fn failed(&self, step: u64, text: &str) {
+        let _ = self.link.send_status(Status::new(self.link.role, STATUS_FAILED, step, text));
+    }
+}
+
+/// Whether process `pid` runs: `/proc/<pid>/stat` exists and its state is not zombie (Z),
+/// dead (X) or stopped (T, t: a stopped process answers nothing). Linux.
+pub fn alive(pid: u32) -> bool {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return false;
+    };
+    // The state follows the command name, which is in parentheses and may contain spaces.
+    let state = stat.rsplit_once(')').and_then(|(_, rest)| rest.trim_start().chars().next());
+    !matches!(state, None | Some('Z' | 'X' | 'T' | 't'))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn this_process_is_alive_and_a_reaped_child_is_not() {
+        assert!(alive(std::process::id()));
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let pid = child.id();
+        child.wait().unwrap();
+        assert!(!alive(pid));
+    }
+}
