@@ -11,3 +11,4 @@ pub mod coupling;
 pub mod scene;
 pub mod output;
 pub mod run;
+pub mod adapter;

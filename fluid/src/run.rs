@@ -48,7 +48,7 @@ pub fn run(loaded: &LoadedScene, options: &RunOptions) -> Result<Summary, RunErr
     let out = &options.out;
     std::fs::create_dir_all(out).map_err(|source| RunError::Io { path: out.clone(), source })?;
     write_file(&out.join("scene.toml"), loaded.resolved_toml().as_bytes())?;
-    let mesh = MeshFigures { nodes: fluid.mesh.nodes.len(), triangles: fluid.mesh.triangles.len(), unknowns: fluid.unknowns(), nonzeros: fluid.nonzeros() };
+    let mesh = MeshFigures::of(&fluid);
     let mut vtk = VtkSeries::create(out)?;
     vtk.write_frame(&fluid)?;
 
@@ -72,21 +72,7 @@ pub fn run(loaded: &LoadedScene, options: &RunOptions) -> Result<Summary, RunErr
     if outcome.is_ok() && vtk.last_time() != Some(fluid.time) {
         frame_error = vtk.write_frame(&fluid).err();
     }
-    let summary = Summary {
-        scene: loaded.name().to_string(),
-        status,
-        mesh,
-        simulated_time: fluid.time,
-        steps: fluid.steps,
-        newton_iterations: tally.newton_iterations,
-        unconverged_steps: tally.unconverged,
-        final_residual: tally.last.final_residual,
-        max_velocity: (0..fluid.mesh.nodes.len()).map(|m| speed(fluid.velocity(m))).fold(0.0, f64::max),
-        per_step_max: tally.max,
-        frames: vtk.frames(),
-        wall_seconds: WallSeconds { assembly: tally.assembly, linear_solve: tally.solve, total: start.elapsed().as_secs_f64() },
-        steady,
-    };
+    let summary = summarise(loaded, &fluid, &tally, mesh, status, vtk.frames(), start, steady);
     let text = serde_json::to_string_pretty(&summary).expect("a summary always serialises");
     write_file(&out.join("summary.json"), text.as_bytes())?;
     if let Some(e) = frame_error {
@@ -98,11 +84,31 @@ pub fn run(loaded: &LoadedScene, options: &RunOptions) -> Result<Summary, RunErr
     }
 }
 
+/// The summary of a run of `fluid` started at `start`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn summarise(loaded: &LoadedScene, fluid: &Fluid, tally: &Tally, mesh: MeshFigures, status: String, frames: usize, start: Instant, steady: Option<SteadyFigures>) -> Summary {
+    Summary {
+        scene: loaded.name().to_string(),
+        status,
+        mesh,
+        simulated_time: fluid.time,
+        steps: fluid.steps,
+        newton_iterations: tally.newton_iterations,
+        unconverged_steps: tally.unconverged,
+        final_residual: tally.last.final_residual,
+        max_velocity: (0..fluid.mesh.nodes.len()).map(|m| speed(fluid.velocity(m))).fold(0.0, f64::max),
+        per_step_max: tally.max,
+        frames,
+        wall_seconds: WallSeconds { assembly: tally.assembly, linear_solve: tally.solve, total: start.elapsed().as_secs_f64() },
+        steady,
+    }
+}
+
 /// Work and extremes of the steps so far.
 #[derive(Default)]
-struct Tally {
+pub(crate) struct Tally {
     newton_iterations: u64,
-    unconverged: u64,
+    pub(crate) unconverged: u64,
     assembly: f64,
     solve: f64,
     last: StepReport,
@@ -110,7 +116,7 @@ struct Tally {
 }
 
 impl Tally {
-    fn add(&mut self, r: &StepReport) {
+    pub(crate) fn add(&mut self, r: &StepReport) {
         self.newton_iterations += r.newton_iterations as u64;
         self.assembly += r.assembly_seconds;
         self.solve += r.factorisation_seconds + r.solve_seconds;
@@ -180,7 +186,7 @@ fn speed(v: [f64; 2]) -> f64 {
     v[0].hypot(v[1])
 }
 
-fn write_file(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
+pub(crate) fn write_file(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
     write_atomic(path, bytes).map_err(|source| RunError::Io { path: path.to_path_buf(), source })
 }
 

@@ -1,6 +1,9 @@
 //! `fluid run SCENE [--out DIR] [--quiet]`: runs a fluid scene with the fluid solver alone.
+//! `fluid couple --run ID --scene FILE --out DIR`: the fluid process of a coupled run
+//! (docs/protocol.md), normally launched by `coupler run`.
 
 use clap::{Parser, Subcommand};
+use fluid::adapter::{couple, CoupleOptions};
 use fluid::run::{print_summary, run, RunOptions};
 use fluid::scene::LoadedScene;
 use std::path::PathBuf;
@@ -26,6 +29,27 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Take part in a coupled run as its fluid process.
+    Couple {
+        /// The run's id (its services are grainflow/<ID>/…).
+        #[arg(long)]
+        run: String,
+        /// Fluid scene file (as written by the coupler).
+        #[arg(long)]
+        scene: PathBuf,
+        /// Coupling settings file (porosity method, min_porosity, drag_exponent); default: defaults.
+        #[arg(long)]
+        coupling: Option<PathBuf>,
+        /// Folder of this solver's scene.toml and summary.json.
+        #[arg(long)]
+        out: PathBuf,
+        /// Folder whose vtk/ receives the fluid series (default: --out).
+        #[arg(long)]
+        vtk_root: Option<PathBuf>,
+        /// Seconds to wait for the coupler's START after READY.
+        #[arg(long, default_value_t = 60.0)]
+        startup_timeout: f64,
+    },
 }
 
 fn main() -> ExitCode {
@@ -38,7 +62,23 @@ fn main() -> ExitCode {
             return if e.use_stderr() { ExitCode::FAILURE } else { ExitCode::SUCCESS };
         }
     };
-    let Command::Run { scene, out, quiet } = cli.command;
+    let (scene, out, quiet) = match cli.command {
+        Command::Run { scene, out, quiet } => (scene, out, quiet),
+        Command::Couple { run, scene, coupling, out, vtk_root, startup_timeout } => {
+            let Ok(startup_timeout) = std::time::Duration::try_from_secs_f64(startup_timeout) else {
+                eprintln!("fluid: error: --startup-timeout: expected a non-negative number of seconds, got {startup_timeout}");
+                return ExitCode::FAILURE;
+            };
+            let vtk_root = vtk_root.unwrap_or_else(|| out.clone());
+            return match couple(&CoupleOptions { run, scene, coupling, out, vtk_root, startup_timeout }) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("fluid: error: {e}");
+                    ExitCode::FAILURE
+                }
+            };
+        }
+    };
     let result = LoadedScene::load(&scene).map_err(Into::into).and_then(|loaded| {
         let out = out.unwrap_or_else(|| PathBuf::from("out").join(loaded.name()));
         run(&loaded, &RunOptions { out: out.clone(), quiet }).map(|summary| (summary, out))

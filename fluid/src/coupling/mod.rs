@@ -13,6 +13,7 @@ pub mod forces;
 pub mod locator;
 pub mod overlap;
 pub mod porosity;
+pub mod step;
 
 use crate::mesh::Mesh;
 use crate::solver::{Fluid, FluidError};
@@ -48,6 +49,8 @@ pub enum CouplingError {
     Invalid { disk: usize, field: &'static str, value: f64, expected: &'static str },
     #[error("{disks} disk states but {forces} force slots")]
     Count { disks: usize, forces: usize },
+    #[error("triangle {element} has size √(2A) = {size} m, not larger than the largest disk diameter {diameter} m: the unresolved model needs elements larger than the grains")]
+    Resolution { element: usize, size: f64, diameter: f64 },
     #[error(transparent)]
     Fluid(#[from] FluidError),
 }

@@ -33,6 +33,12 @@ pub struct Summary {
     pub steady: Option<SteadyFigures>,
 }
 
+impl MeshFigures {
+    pub fn of(fluid: &crate::solver::Fluid) -> Self {
+        Self { nodes: fluid.mesh.nodes.len(), triangles: fluid.mesh.triangles.len(), unknowns: fluid.unknowns(), nonzeros: fluid.nonzeros() }
+    }
+}
+
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct MeshFigures {
     pub nodes: usize,

@@ -1,0 +1,99 @@
+//! One coupled step on the fluid side (DESIGN.md §4), without transport: the same calls serve
+//! the fluid process (`fluid couple`) and the coupler's in-process mode.
+//!
+//! [`CoupledFluid::step`]: porosity of the grains at tⁿ → implicit fluid step → forces f₀ on the
+//! grains and their reaction on the fluid. With the predictor–corrector the state before the
+//! step is kept, and [`CoupledFluid::correct`] re-solves the step from it with the predicted
+//! grains (their porosity, the reaction of f₀), evaluates f₁ on them, and returns
+//! f = α f₀ + (1 − α) f₁, whose reaction the fluid carries into the next step.
+
+use super::{Coupling, CouplingError};
+use crate::solver::{Fluid, FluidState, StepReport};
+use schemas::protocol::{DiskForce, DiskState};
+
+/// Figures of one fluid solve of a coupled step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FluidStep {
+    pub report: StepReport,
+    /// Σ_i (1 − φ_i) ∫N_i after the clamp (m²), and the smallest nodal porosity before it.
+    pub solid_volume: f64,
+    pub min_porosity: f64,
+    pub clamped_nodes: usize,
+}
+
+pub struct CoupledFluid {
+    pub fluid: Fluid,
+    pub coupling: Coupling,
+    /// State before the current step (predictor–corrector only).
+    before: Option<FluidState>,
+    /// f₀ of the current step.
+    predicted: Vec<DiskForce>,
+}
+
+impl CoupledFluid {
+    pub fn new(fluid: Fluid, coupling: Coupling) -> Self {
+        Self { fluid, coupling, before: None, predicted: Vec::new() }
+    }
+
+    /// Sets the porosity of the initial grains as φ⁰ (no ∂φ/∂t in the first step). Refuses a
+    /// mesh finer than the grains ([`check_resolution`]).
+    pub fn initialize(&mut self, disks: &[DiskState]) -> Result<FluidStep, CouplingError> {
+        check_resolution(&self.fluid.mesh, disks)?;
+        let mut phi = vec![1.0; self.fluid.mesh.nodes.len()];
+        let report = self.coupling.porosity(&self.fluid.mesh, disks, &mut phi)?;
+        self.fluid.set_initial_porosity(&phi)?;
+        Ok(FluidStep { report: StepReport::default(), solid_volume: report.clamped_solid_volume, min_porosity: report.min_porosity, clamped_nodes: report.clamped_nodes })
+    }
+
+    /// The fluid step of length `dt` with the grains `disks` at its start; f₀ into `forces`.
+    /// `keep` keeps the state before the step for [`CoupledFluid::correct`].
+    pub fn step(&mut self, disks: &[DiskState], dt: f64, keep: bool, forces: &mut Vec<DiskForce>) -> Result<FluidStep, CouplingError> {
+        self.before = keep.then(|| self.fluid.state());
+        let figures = self.solve(disks, dt, forces)?;
+        if keep {
+            self.predicted.clone_from(forces);
+        }
+        Ok(figures)
+    }
+
+    /// The corrector: the step again from its start with the `predicted` grains (at tⁿ⁺¹), and
+    /// f = α f₀ + (1 − α) f₁ into `forces`; the fluid keeps the corrected state and f's reaction.
+    pub fn correct(&mut self, predicted: &[DiskState], dt: f64, alpha: f64, forces: &mut Vec<DiskForce>) -> Result<FluidStep, CouplingError> {
+        let before = self.before.take().expect("correct() follows step(.., keep = true)");
+        let reaction = std::mem::take(&mut self.fluid.force);
+        self.fluid.restore(&before);
+        self.fluid.force = reaction;
+        let figures = self.solve(predicted, dt, forces)?;
+        for (f, f0) in forces.iter_mut().zip(&self.predicted) {
+            for c in 0..2 {
+                f.drag[c] = alpha * f0.drag[c] + (1.0 - alpha) * f.drag[c];
+                f.pressure[c] = alpha * f0.pressure[c] + (1.0 - alpha) * f.pressure[c];
+            }
+        }
+        let mut density = std::mem::take(&mut self.fluid.force);
+        self.coupling.reaction(&self.fluid.mesh, predicted, forces, &mut density)?;
+        self.fluid.force = density;
+        Ok(figures)
+    }
+
+    /// Porosity of `disks` → fluid step → forces on `disks` and their reaction.
+    fn solve(&mut self, disks: &[DiskState], dt: f64, forces: &mut Vec<DiskForce>) -> Result<FluidStep, CouplingError> {
+        let porosity = self.coupling.porosity_from(&mut self.fluid, disks)?;
+        let report = self.fluid.advance(dt)?;
+        forces.resize(disks.len(), DiskForce::default());
+        self.coupling.forces_on(&mut self.fluid, disks, dt, forces)?;
+        Ok(FluidStep { report, solid_volume: porosity.clamped_solid_volume, min_porosity: porosity.min_porosity, clamped_nodes: porosity.clamped_nodes })
+    }
+}
+
+/// The unresolved model averages over elements larger than the grains: every element's size
+/// √(2 A_e) (the side of the square cell of a structured mesh) must exceed the largest disk
+/// diameter, or porosity and drag lose their meaning (DESIGN.md §3).
+pub fn check_resolution(mesh: &crate::mesh::Mesh, disks: &[DiskState]) -> Result<(), CouplingError> {
+    let diameter = disks.iter().map(|d| 2.0 * d.radius).fold(0.0, f64::max);
+    let smallest = (0..mesh.triangles.len()).map(|e| (e, (2.0 * mesh.area(e)).sqrt())).min_by(|a, b| a.1.total_cmp(&b.1));
+    match smallest {
+        Some((element, size)) if size <= diameter => Err(CouplingError::Resolution { element, size, diameter }),
+        _ => Ok(()),
+    }
+}
