@@ -64,8 +64,8 @@ mod tests {
 
     #[test]
     fn the_default_scene_is_valid() {
-        let scene = LoadedScene::from_text(DEFAULT_SCENE, "default").expect("built-in scene must validate");
-        assert_eq!(scene.name(), "default");
-        assert!(scene.scene.column.is_some());
+        let scene = coupler::scene::CoupledScene::from_text(DEFAULT_SCENE, "default").expect("built-in scene must validate");
+        assert_eq!(scene.name, "default");
+        assert!(scene.grains.scene.column.is_some());
     }
 }

@@ -8,7 +8,7 @@ fn examples() -> std::path::PathBuf {
 }
 
 /// The granular scenes of examples/ (the fluid-only scenes are checked by the fluid crate).
-const GRANULAR_SCENES: [&str; 3] = ["reference.toml", "dry_column.toml", "default.toml"];
+const GRANULAR_SCENES: [&str; 3] = ["reference.toml", "dry_column.toml", "dry_default.toml"];
 
 #[test]
 fn every_granular_example_scene_validates() {

@@ -1,0 +1,56 @@
+//! Errors in coupled scene files. Every message starts with the scene file and the key path with
+//! its section prefix (`grains.materials.grain_density`, `flow.mesh.rectangle`, `coupling.alpha`).
+
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum CoupledSceneError {
+    #[error("{path}: cannot read the scene file: {source}", path = .path.display())]
+    Read { path: PathBuf, source: std::io::Error },
+    /// Malformed TOML; an unknown, missing or ill-typed key.
+    #[error("{path}: {key}: {message}", path = .path.display())]
+    Parse { path: PathBuf, key: String, message: String },
+    /// A key of a sub-scene that the coupling owns (`flow.time`, `grains.time.dt`, …).
+    #[error("{path}: {key}: {message}", path = .path.display())]
+    Owned { path: PathBuf, key: String, message: String },
+    /// A value outside its range, or sections that do not agree (gravity, mesh and box).
+    #[error("{path}: {key}: expected {expected}, found {found}", path = .path.display())]
+    Invalid { path: PathBuf, key: String, expected: String, found: String },
+    /// Any other error of the granular scene loader on `[grains]` (e.g. an unreadable packing).
+    #[error("{path} [grains]: {source}", path = .path.display())]
+    Grains { path: PathBuf, source: granular::scene::SceneError },
+    /// Any other error of the fluid scene loader on `[flow]`.
+    #[error("{path} [flow]: {source}", path = .path.display())]
+    Flow { path: PathBuf, source: fluid::scene::SceneError },
+    /// An error in a plain granular scene file, as the granular loader reports it.
+    #[error(transparent)]
+    Granular(#[from] granular::scene::SceneError),
+}
+
+impl CoupledSceneError {
+    pub(crate) fn invalid(path: &Path, key: &str, expected: impl Into<String>, found: impl std::fmt::Display) -> Self {
+        Self::Invalid { path: path.to_path_buf(), key: key.to_string(), expected: expected.into(), found: found.to_string() }
+    }
+
+    pub(crate) fn parse(path: &Path, e: schemas::files::TomlError) -> Self {
+        Self::Parse { path: path.to_path_buf(), key: e.key, message: e.message }
+    }
+
+    /// A granular loader's error on the `[grains]` section of the envelope `path`: range errors
+    /// get the key prefix `grains.`, the others are wrapped whole.
+    pub(crate) fn in_grains(path: &Path, e: granular::scene::SceneError) -> Self {
+        match e {
+            granular::scene::SceneError::Invalid { key, expected, found, .. } => Self::Invalid { path: path.to_path_buf(), key: format!("grains.{key}"), expected, found },
+            source => Self::Grains { path: path.to_path_buf(), source },
+        }
+    }
+
+    /// A fluid loader's error on the `[flow]` section of the envelope `path`: range errors get
+    /// the key prefix `flow.`, the others are wrapped whole.
+    pub(crate) fn in_flow(path: &Path, e: fluid::scene::SceneError) -> Self {
+        match e {
+            fluid::scene::SceneError::Invalid { key, expected, found, .. } => Self::Invalid { path: path.to_path_buf(), key: format!("flow.{key}"), expected, found },
+            source => Self::Flow { path: path.to_path_buf(), source },
+        }
+    }
+}
