@@ -3,3 +3,7 @@
 //! MCAP (`schemas::record`). DESIGN.md §5, docs/protocol.md.
 
 pub mod scene;
+pub mod drive;
+pub mod process;
+pub mod progress;
+pub mod summary;

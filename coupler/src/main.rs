@@ -1,14 +1,17 @@
-//! `coupler run [SCENE] [--out DIR] [--quiet]`: the user's entry point. It will launch and couple
-//! the granular and fluid processes a scene needs (DESIGN.md §5); a dry scene needs only the
-//! granular solver, which runs in this process. Without SCENE it runs the built-in default scene.
+//! `coupler run [SCENE] [--out DIR] [--quiet] [--wait-for-solvers] [--compare-dry]`: the user's
+//! entry point. It launches the solvers a scene needs as child processes (a dry scene: the
+//! granular solver only), couples them over iceoryx2 and records every exchange to
+//! `DIR/exchange.mcap` (DESIGN.md §5, docs/protocol.md). Without SCENE it runs the built-in
+//! default scene, an immersed column collapse.
 
 use clap::{Parser, Subcommand};
-use granular::run::{print_summary, run, RunOptions};
-use granular::scene::LoadedScene;
-use std::path::PathBuf;
+use coupler::drive::{drive, CoupleError, DriveOptions, Outcome};
+use coupler::scene::CoupledScene;
+use coupler::summary::{CoupledSummary, DryComparison};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// The built-in default scene: the study's dry column at aspect ratio A = 1.
+/// The built-in default scene: the study's column at A = 1 collapsing under water.
 const DEFAULT_SCENE: &str = include_str!("../../examples/default.toml");
 
 #[derive(Parser)]
@@ -20,9 +23,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run a scene (default: the built-in dry column) and write its outputs.
+    /// Run a scene (default: the built-in immersed column) and write its outputs.
     Run {
-        /// Scene file (TOML); omitted: the built-in default scene (examples/default.toml).
+        /// Scene file (TOML, examples/coupled_reference.toml); omitted: examples/default.toml.
         scene: Option<PathBuf>,
         /// Output folder (default: out/<scene name>).
         #[arg(long)]
@@ -30,32 +33,71 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Do not launch the solvers: print their command lines and wait for them.
+        #[arg(long)]
+        wait_for_solvers: bool,
+        /// After an immersed run, run the same grains dry and compare R* (in the summary).
+        #[arg(long)]
+        compare_dry: bool,
     },
 }
 
 fn main() -> ExitCode {
-    let Command::Run { scene, out, quiet } = Cli::parse().command;
+    let Command::Run { scene, out, quiet, wait_for_solvers, compare_dry } = Cli::parse().command;
     let loaded = match &scene {
-        Some(path) => LoadedScene::load(path),
-        None => LoadedScene::from_text(DEFAULT_SCENE, "default"),
+        Some(path) => CoupledScene::load(path),
+        None => CoupledScene::from_text(DEFAULT_SCENE, "default"),
     };
-    let result = loaded.map_err(Into::into).and_then(|loaded| {
-        let out = out.unwrap_or_else(|| PathBuf::from("out").join(loaded.name()));
-        if !quiet {
-            eprintln!("running scene `{}` into {}", loaded.name(), out.display());
-        }
-        run(&loaded, &RunOptions { out, quiet })
-    });
-    match result {
-        Ok(summary) => {
-            print_summary(&summary);
-            ExitCode::SUCCESS
-        }
+    let scene = match loaded {
+        Ok(scene) => scene,
         Err(e) => {
             eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let out = out.unwrap_or_else(|| PathBuf::from("out").join(&scene.name));
+    if !quiet {
+        let kind = if scene.is_immersed() { "immersed: granular + fluid processes" } else { "dry: granular process" };
+        eprintln!("running scene `{}` ({kind}) into {}", scene.name, out.display());
+    }
+    let options = DriveOptions { out: out.clone(), quiet, by_hand: wait_for_solvers };
+    match run(&scene, &options, compare_dry) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            eprintln!("outputs so far (valid files) are in {}", out.display());
             ExitCode::FAILURE
         }
     }
+}
+
+/// Drives the run, writes `summary.json` whatever happens, and prints it.
+fn run(scene: &CoupledScene, options: &DriveOptions, compare_dry: bool) -> Result<(), Box<dyn std::error::Error>> {
+    let result = drive(scene, options);
+    let (outcome, status) = match &result {
+        Ok(o) => (o.clone(), o.status.clone()),
+        Err(e) => (Outcome::default(), format!("failed: {e}")),
+    };
+    let mut summary = CoupledSummary::gather(scene, &options.out, &outcome, status);
+    if result.is_ok() && compare_dry && scene.is_immersed() {
+        summary.dry = Some(dry_comparison(scene, &options.out, options.quiet, summary.r_star)?);
+    }
+    summary.write(&options.out).map_err(|e| format!("{}: {e}", options.out.join("summary.json").display()))?;
+    result.map_err(|e: CoupleError| Box::new(e) as Box<dyn std::error::Error>)?;
+    summary.print();
+    println!("  outputs in {}", options.out.display());
+    Ok(())
+}
+
+/// The scene's grains collapsing dry, in `out/dry`.
+fn dry_comparison(scene: &CoupledScene, out: &Path, quiet: bool, immersed: Option<f64>) -> Result<DryComparison, Box<dyn std::error::Error>> {
+    let dry_out = out.join("dry");
+    if !quiet {
+        eprintln!("dry run of the same grains into {}", dry_out.display());
+    }
+    let dry = granular::run::run(&scene.grains, &granular::run::RunOptions { out: dry_out.clone(), quiet })?;
+    let ratio = immersed.map_or(f64::NAN, |r| r / dry.r_star);
+    Ok(DryComparison { r_star: dry.r_star, ratio, out: dry_out.display().to_string() })
 }
 
 #[cfg(test)]

@@ -81,16 +81,17 @@ impl Session {
         }
     }
 
-    /// Waits for `what` (e.g. `|l| l.receive_forces()`); a command arriving meanwhile is an
-    /// ABORT or a protocol error naming `label`.
+    /// Waits for `what` (e.g. `|l| l.receive_forces()`); a command arriving before it is an
+    /// ABORT or a protocol error naming `label`. (A message sent before a command is always
+    /// delivered before it: the coupler sends a command only after receiving what precedes it.)
     pub fn wait_for<T>(&self, label: &str, mut take: impl FnMut(&Link) -> Result<Option<T>, TransportError>) -> Result<T, SessionError> {
         let link = &self.link;
         self.poll(
             |_| {
-                if let Some(command) = link.receive_command()? {
-                    return Ok(Some(Err(command)));
+                if let Some(value) = take(link)? {
+                    return Ok(Some(Ok(value)));
                 }
-                Ok(take(link)?.map(Ok))
+                Ok(link.receive_command()?.map(Err))
             })?
         .or_else(|command| match command.kind {
             COMMAND_ABORT => Err(SessionError::Aborted),

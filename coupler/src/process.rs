@@ -1,0 +1,112 @@
+//! The solver processes of a run: launched as children or started by hand, watched for death
+//! and silence, and stopped. The liveness contract (docs/protocol.md): a solver that exits,
+//! becomes a zombie, is stopped, or sends neither a message nor a heartbeat for
+//! [`SILENCE`] is reported within one second.
+
+use schemas::protocol::Role;
+use schemas::session::alive;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus};
+use std::time::{Duration, Instant};
+
+/// A solver that has sent nothing (not even a heartbeat, every 200 ms) for this long is taken
+/// as hung.
+pub const SILENCE: Duration = Duration::from_millis(900);
+
+/// One solver of the run.
+pub struct Solver {
+    pub role: Role,
+    /// The launched process; `None` when started by hand.
+    child: Option<Child>,
+    /// Its process id (from the child, or from its READY status).
+    pub pid: Option<u32>,
+    pub last_heard: Instant,
+    /// It reported DONE: its exit is expected.
+    pub finished: bool,
+    /// The command line, for messages.
+    pub command: String,
+}
+
+/// Why a solver is no longer taking part.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Gone {
+    Exited(String),
+    Vanished,
+    Silent(Duration),
+}
+
+impl std::fmt::Display for Gone {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            Gone::Exited(status) => write!(f, "exited ({status})"),
+            Gone::Vanished => write!(f, "is gone (no such process, zombie or stopped)"),
+            Gone::Silent(t) => write!(f, "stopped answering (nothing for {:.1} s)", t.as_secs_f64()),
+        }
+    }
+}
+
+impl Solver {
+    /// Launches `program args…`, its output going to this process's.
+    pub fn launch(role: Role, program: &Path, args: &[String]) -> std::io::Result<Self> {
+        let child = Command::new(program).args(args).spawn()?;
+        let command = std::iter::once(program.display().to_string()).chain(args.iter().cloned()).collect::<Vec<_>>().join(" ");
+        Ok(Self { role, pid: Some(child.id()), child: Some(child), last_heard: Instant::now(), finished: false, command })
+    }
+
+    /// A solver the user starts by hand with `command`.
+    pub fn by_hand(role: Role, command: String) -> Self {
+        Self { role, child: None, pid: None, last_heard: Instant::now(), finished: false, command }
+    }
+
+    /// `Some(why)` when the solver is gone or silent (silence counts only when `watch_silence`:
+    /// not during its start-up).
+    pub fn check(&mut self, watch_silence: bool) -> Option<Gone> {
+        if let Some(child) = self.child.as_mut() {
+            if let Ok(Some(status)) = child.try_wait() {
+                return Some(Gone::Exited(describe(status)));
+            }
+        }
+        if let Some(pid) = self.pid {
+            if !alive(pid) {
+                return Some(Gone::Vanished);
+            }
+        }
+        let quiet = self.last_heard.elapsed();
+        (watch_silence && quiet > SILENCE).then_some(Gone::Silent(quiet))
+    }
+
+    /// Waits up to `grace` for the process to exit on its own, then kills it; always reaps a
+    /// child, so that no zombie or orphan is left.
+    pub fn stop(&mut self, grace: Duration) -> Option<String> {
+        let child = self.child.as_mut()?;
+        let deadline = Instant::now() + grace;
+        loop {
+            match child.try_wait() {
+                Ok(Some(status)) => return Some(describe(status)),
+                Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(10)),
+                _ => {
+                    let _ = child.kill();
+                    return child.wait().ok().map(|s| format!("killed after {grace:?}: {}", describe(s)));
+                }
+            }
+        }
+    }
+}
+
+fn describe(status: ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(code), _) => format!("exit code {code}"),
+        (None, Some(signal)) => format!("killed by signal {signal}"),
+        _ => "unknown status".to_string(),
+    }
+}
+
+/// Folder of the solver binaries: `GRAINFLOW_BIN_DIR`, else the coupler's own folder (cargo puts
+/// `granular`, `fluid` and `coupler` side by side in `target/<profile>/`).
+pub fn bin_dir() -> PathBuf {
+    if let Some(dir) = std::env::var_os("GRAINFLOW_BIN_DIR") {
+        return PathBuf::from(dir);
+    }
+    std::env::current_exe().ok().and_then(|p| p.parent().map(Path::to_path_buf)).unwrap_or_default()
+}
