@@ -7,3 +7,4 @@ pub mod drive;
 pub mod process;
 pub mod progress;
 pub mod summary;
+pub mod inprocess;

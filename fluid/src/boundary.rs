@@ -41,13 +41,16 @@ pub struct Constraints {
     pub pressure_level_fixed: bool,
     /// Boundaries with an open condition.
     pub open_boundaries: Vec<u32>,
+    /// A node of the first open boundary and its prescribed pressure (Pa): the level of the
+    /// hydrostatic initial state.
+    pub open_reference: Option<(usize, f64)>,
 }
 
 impl Constraints {
     /// Applies the conditions in order (a node on two boundaries takes the later one's values).
     pub fn new(mesh: &Mesh, conditions: &[BoundaryCondition]) -> Result<Self, BoundaryError> {
         let n = mesh.nodes.len();
-        let mut c = Self { fixed: vec![false; 3 * n], value: vec![0.0; 3 * n], traction: vec![[0.0; 2]; n], pressure_level_fixed: false, open_boundaries: Vec::new() };
+        let mut c = Self { fixed: vec![false; 3 * n], value: vec![0.0; 3 * n], traction: vec![[0.0; 2]; n], pressure_level_fixed: false, open_boundaries: Vec::new(), open_reference: None };
         for bc in conditions {
             let name = &mesh.boundaries[bc.boundary as usize];
             let nodes = mesh.boundary_nodes(bc.boundary);
@@ -80,6 +83,9 @@ impl Constraints {
                 Condition::Open { pressure } => {
                     c.pressure_level_fixed = true;
                     c.open_boundaries.push(bc.boundary);
+                    if let (None, Some(&m)) = (c.open_reference, nodes.first()) {
+                        c.open_reference = Some((m as usize, pressure));
+                    }
                     for e in mesh.boundary_edges.iter().filter(|e| e.boundary == bc.boundary) {
                         let [a, b] = e.nodes.map(|i| mesh.nodes[i as usize]);
                         // Outward normal of an edge oriented with the domain on its left: (dy, −dx)/L;

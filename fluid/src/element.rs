@@ -10,6 +10,7 @@
 //!         + ∫ τ (u·∇w)·r_M + ∫ ρ τ_c (∇·w)(∇·v + ∂φ/∂t)                       [SUPG, LSIC]
 //!   R_q = ∫ q (∂φ/∂t + ∇·v) + ∫ (τ/ρ) ∇q·r_M                                      [PSPG]
 //! with the strong momentum residual r_M = ρ(v − vⁿ)/Δt + ρ∇·(v ⊗ u) − 2η d(u)∇φ + ∇p − f − φρg
+//! (with [`Physics::solid_pressure`], both R_w and r_M also get −(1 − φ)∇p: −φ∇p in all)
 //! (the second derivatives of P1 fields vanish), ∂φ/∂t = (φ − φⁿ)/Δt, and the element parameters
 //! τ = [(2/Δt)² + (2|u|/h)² + (4ν/h²)²]^(−1/2), τ_c = |u| h min(½, |u| h / (6ν)), ν = η/ρ,
 //! h the diameter of the disc of the triangle's area.
@@ -32,6 +33,13 @@ pub struct Physics {
     pub dt: f64,
     /// Advection on (Navier–Stokes) or off (Stokes).
     pub advection: bool,
+    /// The solid phase takes its share (1 − φ)∇p of the pressure gradient (coupled runs): the
+    /// momentum equation gets −φ∇p in place of −∇p, and the grains receive −V_p∇p (their
+    /// buoyancy) outside the reaction the fluid is sent. Equal in the continuum to carrying the
+    /// pressure force in the reaction f, but implicit, so the pressure is hydrostatic to
+    /// round-off at rest for any porosity, and there is no lag for the explicit coupling to
+    /// build it up over the steps.
+    pub solid_pressure: bool,
 }
 
 /// Geometry and known nodal fields of one triangle.
@@ -137,6 +145,9 @@ pub fn residual(e: &ElementData, k: &Physics, x: &[D; DOFS]) -> [D; DOFS] {
                 local += (uq[0] * grad_v[a][0] + uq[1] * grad_v[a][1] + vq[a] * div_u).scale(k.rho);
             }
             local = local + c(-(f + phi_q * k.rho * k.gravity[a]));
+            if k.solid_pressure {
+                local = local + grad_p[a].scale(-(1.0 - phi_q));
+            }
             for i in 0..3 {
                 r[3 * i + a] += local.scale(w * bary[i]);
             }

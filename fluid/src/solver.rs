@@ -103,6 +103,20 @@ pub struct FluidState {
 }
 
 impl Fluid {
+    /// The fluid at rest with the hydrostatic pressure p = p₀ + ρ g·(x − x₀), (x₀, p₀) a node of
+    /// the first open boundary and its pressure (closed domains: node 0 and the pinned level).
+    /// A coupled run starts from it: the grains' buoyancy is then right from the first step
+    /// instead of building up over the steps the explicit coupling needs to carry the pressure.
+    pub fn set_hydrostatic(&mut self) {
+        let (node, p0) = self.constraints.open_reference.unwrap_or((0, self.constraints.value[dof(0, 2)]));
+        let (x0, g, rho) = (self.mesh.nodes[node], self.physics.gravity, self.physics.rho);
+        for (n, x) in self.mesh.nodes.iter().enumerate() {
+            self.x[dof(n, 0)] = 0.0;
+            self.x[dof(n, 1)] = 0.0;
+            self.x[dof(n, 2)] = p0 + rho * (g[0] * (x[0] - x0[0]) + g[1] * (x[1] - x0[1]));
+        }
+    }
+
     /// The evolving state, copied.
     pub fn state(&self) -> FluidState {
         FluidState {

@@ -41,7 +41,7 @@ pub enum AdapterError {
 /// (FAILED with the reason) and `summary.json` records it.
 pub fn couple(options: &CoupleOptions) -> Result<(), AdapterError> {
     let loaded = LoadedScene::load(&options.scene)?;
-    let mut grains = Participant::initialize(&loaded, &options.out, &options.vtk_root, true)?;
+    let mut grains = Participant::initialize_coupled(&loaded, &options.out, &options.vtk_root)?;
     let disks = grains.world.disks.len() as u32;
     let session = Session::connect(&options.run, Role::Granular, disks, 0, "grainflow granular (NSCD)", options.startup_timeout)?;
     let mut adapter = Adapter { session, volume_scale: options.volume_scale, step: 0 };

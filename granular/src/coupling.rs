@@ -17,6 +17,13 @@ pub struct GrainStep {
 }
 
 impl Participant {
+    /// [`Participant::initialize`] for a coupled run: also tracks the grains' contact forces.
+    pub fn initialize_coupled(loaded: &crate::scene::LoadedScene, out: &std::path::Path, vtk_root: &std::path::Path) -> Result<Self, RunError> {
+        let mut grains = Self::initialize(loaded, out, vtk_root, true)?;
+        grains.world.track_contact_impulses();
+        Ok(grains)
+    }
+
     /// One coupled step of `dt` with the fluid's `forces` held constant over its sub-steps
     /// (`None`: a dry step).
     pub fn advance_coupled(&mut self, forces: Option<&[DiskForce]>, dt: f64) -> Result<GrainStep, RunError> {
@@ -43,8 +50,9 @@ impl Participant {
 }
 
 /// The state of every disk: centre, velocity of the centre u + ω × r, its grain's ω, radius,
-/// volume π r² · `volume_scale`, and the inverse of its share of the grain's mass,
-/// 1/m_k = 1/(m_grain · r_k² / Σ_j r_j²) (the mass its drag acts on in the implicit scheme).
+/// volume π r² · `volume_scale`, the inverse of its share of the grain's mass,
+/// 1/m_k = 1/(m_grain · r_k² / Σ_j r_j²) (the mass its drag acts on in the implicit scheme), and
+/// the same share of the grain's mean contact force over the last step (zero when untracked).
 pub fn disk_states(world: &World, volume_scale: f64) -> Vec<DiskState> {
     let (b, d) = (&world.bodies, &world.disks);
     let mut grain_area = vec![0.0; b.len()];
@@ -57,6 +65,10 @@ pub fn disk_states(world: &World, volume_scale: f64) -> Vec<DiskState> {
             let r = d.world[i] - b.position[k];
             let u = b.velocity[k] + Vec2::new(-r.y, r.x) * b.omega[k];
             let area = PI * d.radius[i] * d.radius[i];
+            let contact = match world.contact_impulse.get(k) {
+                Some(p) if world.contact_duration > 0.0 => p * (area / grain_area[k] / world.contact_duration),
+                _ => Vec2::zeros(),
+            };
             DiskState {
                 position: [d.world[i].x, d.world[i].y],
                 velocity: [u.x, u.y],
@@ -67,6 +79,7 @@ pub fn disk_states(world: &World, volume_scale: f64) -> Vec<DiskState> {
                 grain: k as u32,
                 reserved: 0,
                 grain_position: [b.position[k].x, b.position[k].y],
+                contact_force: [contact.x, contact.y],
             }
         })
         .collect()

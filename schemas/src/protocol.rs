@@ -33,7 +33,7 @@ impl Role {
     }
 }
 
-/// State of one disk at the time of its header, as the fluid needs it (88 bytes).
+/// State of one disk at the time of its header, as the fluid needs it (104 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("grainflow::DiskState")]
@@ -48,7 +48,7 @@ pub struct DiskState {
     pub radius: f64,
     /// Volume the fluid sees (m², area per metre of depth, times the scene's volume scale).
     pub volume: f64,
-    /// Inverse of the disk's share of its grain's mass, m_grain · (its area / grain area) (1/kg·m),
+    /// Inverse of the disk's share of its grain's mass, 1/(m_grain · its area / grain area) (m/kg),
     /// the mass of the implicit (Patankar) drag.
     pub inverse_mass: f64,
     /// Index of the grain the disk belongs to.
@@ -57,6 +57,11 @@ pub struct DiskState {
     pub reserved: u32,
     /// Centre of the disk's grain (m), the point the force's torque is taken about.
     pub grain_position: [f64; 2],
+    /// Mean contact force on the disk's share of its grain over the last step (N/m): the
+    /// grain's contact force times the disk's mass share. With gravity and the pressure force it
+    /// is the load the implicit drag's velocity prediction uses: a grain held by its contacts
+    /// is not predicted to accelerate.
+    pub contact_force: [f64; 2],
 }
 
 /// Interaction force of the fluid on one disk, applied at the disk's centre (32 bytes).
@@ -254,7 +259,7 @@ mod tests {
     /// The sizes documented in docs/protocol.md: a foreign solver relies on them.
     #[test]
     fn layouts_have_the_documented_sizes() {
-        assert_eq!(size_of::<DiskState>(), 88);
+        assert_eq!(size_of::<DiskState>(), 104);
         assert_eq!(size_of::<DiskForce>(), 32);
         assert_eq!(size_of::<ParticlesHeader>(), 40);
         assert_eq!(size_of::<ForcesHeader>(), 56);

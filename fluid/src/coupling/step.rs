@@ -19,6 +19,8 @@ pub struct FluidStep {
     pub solid_volume: f64,
     pub min_porosity: f64,
     pub clamped_nodes: usize,
+    /// Wall seconds in the porosity and the force evaluation (the rest is the fluid step).
+    pub coupling_seconds: f64,
 }
 
 pub struct CoupledFluid {
@@ -31,18 +33,23 @@ pub struct CoupledFluid {
 }
 
 impl CoupledFluid {
-    pub fn new(fluid: Fluid, coupling: Coupling) -> Self {
+    /// Couples `fluid`, which then takes the solid's share of the pressure gradient itself
+    /// ([`crate::element::Physics::solid_pressure`]).
+    pub fn new(mut fluid: Fluid, coupling: Coupling) -> Self {
+        fluid.physics.solid_pressure = true;
         Self { fluid, coupling, before: None, predicted: Vec::new() }
     }
 
-    /// Sets the porosity of the initial grains as φ⁰ (no ∂φ/∂t in the first step). Refuses a
+    /// Sets the porosity of the initial grains as φ⁰ (no ∂φ/∂t in the first step) and the fluid
+    /// at rest with its hydrostatic pressure ([`Fluid::set_hydrostatic`]). Refuses a
     /// mesh finer than the grains ([`check_resolution`]).
     pub fn initialize(&mut self, disks: &[DiskState]) -> Result<FluidStep, CouplingError> {
         check_resolution(&self.fluid.mesh, disks)?;
+        self.fluid.set_hydrostatic();
         let mut phi = vec![1.0; self.fluid.mesh.nodes.len()];
         let report = self.coupling.porosity(&self.fluid.mesh, disks, &mut phi)?;
         self.fluid.set_initial_porosity(&phi)?;
-        Ok(FluidStep { report: StepReport::default(), solid_volume: report.clamped_solid_volume, min_porosity: report.min_porosity, clamped_nodes: report.clamped_nodes })
+        Ok(FluidStep { solid_volume: report.clamped_solid_volume, min_porosity: report.min_porosity, clamped_nodes: report.clamped_nodes, ..Default::default() })
     }
 
     /// The fluid step of length `dt` with the grains `disks` at its start; f₀ into `forces`.
@@ -78,11 +85,15 @@ impl CoupledFluid {
 
     /// Porosity of `disks` → fluid step → forces on `disks` and their reaction.
     fn solve(&mut self, disks: &[DiskState], dt: f64, forces: &mut Vec<DiskForce>) -> Result<FluidStep, CouplingError> {
+        let started = std::time::Instant::now();
         let porosity = self.coupling.porosity_from(&mut self.fluid, disks)?;
+        let mut coupling_seconds = started.elapsed().as_secs_f64();
         let report = self.fluid.advance(dt)?;
+        let started = std::time::Instant::now();
         forces.resize(disks.len(), DiskForce::default());
         self.coupling.forces_on(&mut self.fluid, disks, dt, forces)?;
-        Ok(FluidStep { report, solid_volume: porosity.clamped_solid_volume, min_porosity: porosity.min_porosity, clamped_nodes: porosity.clamped_nodes })
+        coupling_seconds += started.elapsed().as_secs_f64();
+        Ok(FluidStep { report, solid_volume: porosity.clamped_solid_volume, min_porosity: porosity.min_porosity, clamped_nodes: porosity.clamped_nodes, coupling_seconds })
     }
 }
 

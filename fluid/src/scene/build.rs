@@ -90,7 +90,7 @@ impl LoadedScene {
     pub fn physics(&self) -> Physics {
         let s = &self.scene;
         let dt = if s.time.steady { s.time.initial_dt } else { s.time.dt.unwrap_or(f64::INFINITY) };
-        Physics { rho: s.fluid.density, eta: s.fluid.viscosity, gravity: s.gravity, dt, advection: s.fluid.advection }
+        Physics { rho: s.fluid.density, eta: s.fluid.viscosity, gravity: s.gravity, dt, advection: s.fluid.advection, solid_pressure: false }
     }
 
     pub fn newton(&self) -> NewtonSettings {

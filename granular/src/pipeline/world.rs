@@ -82,6 +82,11 @@ pub struct World {
     /// constant over the sub-steps of a coupled step (the fluid's); empty when there is none.
     pub external_force: Vec<Vec2>,
     pub external_torque: Vec<f64>,
+    /// Contact impulse on each body summed over the accepted sub-steps of the last
+    /// [`World::advance`] (N·s/m), and their duration (s): the mean contact force the coupling
+    /// needs. Tracked only while non-empty (a coupled run sizes it), so dry runs pay nothing.
+    pub contact_impulse: Vec<Vec2>,
+    pub contact_duration: f64,
 }
 
 impl World {
@@ -101,6 +106,8 @@ impl World {
             stats: StepStats::default(),
             external_force: Vec::new(),
             external_torque: Vec::new(),
+            contact_impulse: Vec::new(),
+            contact_duration: 0.0,
         }
     }
 
@@ -111,6 +118,8 @@ impl World {
         let v_max = self.max_point_speed() + self.gravity.norm() * dt;
         let n = ((v_max * dt / step_limit).ceil() as u32).max(self.settings.min_substeps).max(1);
         let h = dt / n as f64;
+        self.contact_impulse.fill(Vec2::zeros());
+        self.contact_duration = 0.0;
         for _ in 0..n {
             self.substep(h, 0);
         }
@@ -148,6 +157,7 @@ impl World {
             self.stats.unconverged += 1;
         }
         self.store_forces(dt);
+        self.add_contact_impulses(dt);
         self.integrate(dt);
         self.last_dt = dt;
         self.stats.sub_steps += 1;
@@ -215,6 +225,29 @@ impl World {
                 cand.force_n = 0.0;
                 cand.force_t = 0.0;
             }
+        }
+    }
+
+    /// Adds the sub-step's contact impulses to [`World::contact_impulse`] (when tracked):
+    /// body a receives n P_n + t P_t, body b its opposite.
+    fn add_contact_impulses(&mut self, dt: f64) {
+        if self.contact_impulse.len() != self.bodies.len() {
+            return;
+        }
+        for c in &self.contacts {
+            let p = c.normal * c.impulse_n + crate::geometry::perp(c.normal) * c.impulse_t;
+            self.contact_impulse[c.a as usize] += p;
+            self.contact_impulse[c.b as usize] -= p;
+        }
+        self.contact_duration += dt;
+    }
+
+    /// Starts tracking [`World::contact_impulse`], from the contacts of the last sub-step.
+    pub fn track_contact_impulses(&mut self) {
+        self.contact_impulse = vec![Vec2::zeros(); self.bodies.len()];
+        self.contact_duration = 0.0;
+        if self.last_dt > 0.0 {
+            self.add_contact_impulses(self.last_dt);
         }
     }
 
