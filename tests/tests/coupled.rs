@@ -1,0 +1,166 @@
+//! Coupled runs through the three processes (`coupler run` launching `granular` and `fluid`):
+//! the same states as the solvers linked in one process, a killed solver detected within a
+//! second with every file valid and nothing left behind, and two runs at once.
+
+use integration::{binary, run_command, TempDir};
+use schemas::protocol::{DiskState, PHASE_FINAL};
+use schemas::record::{Log, Message};
+use schemas::session::alive;
+use schemas::transport::nodes_of_run;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn examples() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples")
+}
+
+/// examples/settling_disk.toml (and its packing) in `dir`, with `max_time` simulated seconds.
+fn settling_scene(dir: &TempDir, max_time: f64) -> PathBuf {
+    let packing = std::fs::read_to_string(examples().join("settling_disk_packing.json")).unwrap();
+    dir.write("settling_disk_packing.json", &packing);
+    let text = std::fs::read_to_string(examples().join("settling_disk.toml")).unwrap();
+    let text = integration::replace_once(&text, "max_time = 0.5", &format!("max_time = {max_time}"));
+    dir.write("settling_disk.toml", &text)
+}
+
+fn coupler_run(scene: &Path, out: &Path) -> integration::RunOutput {
+    run_command(&binary("coupler"), [Path::new("run"), scene, Path::new("--out"), out, Path::new("--quiet")], None)
+}
+
+/// The final particle states of every step in a log, in order.
+fn final_states(log: &Path) -> Vec<Vec<DiskState>> {
+    let log = Log::open(log).unwrap();
+    log.messages()
+        .filter_map(|m| match m.unwrap().message {
+            Message::Particles(h, disks) if h.phase == PHASE_FINAL => Some(disks),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn three_processes_give_the_in_process_states_bit_for_bit() {
+    // The same scene and step order, and deterministic solvers: every published state equals
+    // the one computed with the solvers linked directly (f64 bits, not a tolerance).
+    let dir = TempDir::new("coupled-identical");
+    let scene = settling_scene(&dir, 0.1);
+    coupler_run(&scene, &dir.join("out")).assert_success().assert_no_panic();
+    let recorded = final_states(&dir.join("out/exchange.mcap"));
+    let loaded = coupler::scene::CoupledScene::load(&scene).unwrap();
+    let mut direct = Vec::new();
+    coupler::inprocess::run_in_process(&loaded, &dir.join("direct"), |c| direct.push(c.disks.clone())).unwrap();
+    assert_eq!(recorded.len(), direct.len() + 1, "steps + the initial state");
+    for (step, (a, b)) in recorded[1..].iter().zip(&direct).enumerate() {
+        assert_eq!(schemas::protocol::bytes_of(a), schemas::protocol::bytes_of(b), "step {}", step + 1);
+    }
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["status"], "max_time");
+    assert!(summary["fluid"]["steps"].as_u64().unwrap() >= 100);
+    for file in ["vtk/particles.pvd", "vtk/fluid.pvd", "granular/summary.json", "fluid/summary.json", "scene.toml"] {
+        assert!(dir.join("out").join(file).is_file(), "missing {file}");
+    }
+}
+
+/// The pids of `parent`'s children.
+fn children(parent: u32) -> Vec<u32> {
+    let text = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children")).unwrap_or_default();
+    text.split_whitespace().filter_map(|p| p.parse().ok()).collect()
+}
+
+fn command_name(pid: u32) -> String {
+    std::fs::read_to_string(format!("/proc/{pid}/comm")).unwrap_or_default().trim().to_string()
+}
+
+/// Kills the `victim` solver of a running settling disk with SIGKILL and checks the coupler's
+/// answer: a non-zero exit within one second naming the solver, no process left, no node of
+/// the run left in shared memory, and a log that opens with the steps before the fault.
+fn kill_and_check(victim: &str) {
+    let dir = TempDir::new(&format!("coupled-kill-{victim}"));
+    let scene = settling_scene(&dir, 20.0);
+    let out = dir.join("out");
+    let mut coupler = Command::new(binary("coupler")).args([Path::new("run"), &scene, Path::new("--out"), &out, Path::new("--quiet")]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let pid = coupler.id();
+    // Wait until both solvers run and steps have been recorded.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let solvers = loop {
+        let kids = children(pid);
+        if kids.len() == 2 && std::fs::metadata(out.join("exchange.mcap")).map(|m| m.len() > 50_000).unwrap_or(false) {
+            break kids;
+        }
+        assert!(Instant::now() < deadline, "the run did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let target = *solvers.iter().find(|&&p| command_name(p) == victim).expect("the victim runs");
+    let killed = Instant::now();
+    unsafe_kill(target);
+    let status = loop {
+        if let Some(status) = coupler.try_wait().unwrap() {
+            break status;
+        }
+        assert!(killed.elapsed() < Duration::from_secs(10), "the coupler did not stop");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let reaction = killed.elapsed();
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(coupler.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+    assert!(!status.success() && status.code().is_some(), "{status}: {stderr}");
+    assert!(reaction < Duration::from_secs(1), "the coupler took {reaction:?} to stop: {stderr}");
+    assert!(stderr.contains(&format!("the {victim} solver")) && stderr.contains("at step"), "{stderr}");
+    for p in solvers {
+        assert!(!alive(p), "solver {p} still runs");
+    }
+    let log = Log::open(&out.join("exchange.mcap")).expect("the log of an aborted run opens");
+    let steps = final_states(&out.join("exchange.mcap")).len();
+    assert!(steps > 10, "only {steps} states recorded");
+    assert!(nodes_of_run(&log.metadata().run).is_empty(), "nodes left: {:?}", nodes_of_run(&log.metadata().run));
+    let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    assert!(summary.contains("failed"), "{summary}");
+    eprintln!("killed {victim}: coupler stopped after {reaction:?}, {steps} states in the log");
+}
+
+fn unsafe_kill(pid: u32) {
+    let status = Command::new("kill").args(["-KILL", &pid.to_string()]).status().unwrap();
+    assert!(status.success());
+}
+
+#[test]
+fn a_killed_granular_solver_is_detected_within_a_second() {
+    kill_and_check("granular");
+}
+
+#[test]
+fn a_killed_fluid_solver_is_detected_within_a_second() {
+    kill_and_check("fluid");
+}
+
+#[test]
+fn two_runs_at_once_do_not_interfere() {
+    // Run ids are unique per coupler process: both runs complete and, being the same scene,
+    // record the same states bit for bit.
+    let dir = TempDir::new("coupled-two");
+    let scene = settling_scene(&dir, 0.2);
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    let (sa, sb) = (scene.clone(), scene.clone());
+    let first = std::thread::spawn(move || coupler_run(&sa, &a));
+    let second = coupler_run(&sb, &dir.join("b"));
+    first.join().unwrap().assert_success();
+    second.assert_success();
+    let (ra, rb) = (final_states(&dir.join("a/exchange.mcap")), final_states(&b.join("exchange.mcap")));
+    assert_eq!(ra.len(), rb.len());
+    assert!(ra.iter().zip(&rb).all(|(x, y)| schemas::protocol::bytes_of(x) == schemas::protocol::bytes_of(y)));
+}
+
+#[test]
+fn a_dry_scene_starts_no_fluid_process() {
+    let dir = TempDir::new("coupled-dry");
+    let out = dir.join("out");
+    coupler_run(&integration::scene_path("tiny_column.toml"), &out).assert_success();
+    let log = Log::open(&out.join("exchange.mcap")).unwrap();
+    let topics: std::collections::BTreeSet<String> = log.messages().map(|m| m.unwrap().topic.name().to_string()).collect();
+    assert!(topics.contains("particles") && !topics.contains("forces") && !topics.contains("porosity"), "{topics:?}");
+    assert!(!out.join("fluid").exists());
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["immersed"], false);
+    assert!(summary["R_star"].as_f64().is_some());
+}
