@@ -89,22 +89,20 @@ fn the_implicit_drag_does_not_oscillate_at_large_steps() {
     // Δt = 0.05 s exceeds the relaxation time m/γ ≈ 0.043 s: an explicit drag would overshoot
     // the terminal velocity with an amplification 1 − Δt γ/m ≈ −0.16, alternating the sign of
     // the slip's error every step. The implicit (Patankar) drag approaches it from below: the
-    // speed never exceeds the largest terminal slip of the force balance by more than the 2 % of
-    // the terminal test, and the velocity changes never alternate in sign twice in a row, once the
-    // changes smaller than 1 % of the speed (the plateau's wander as the disk crosses elements,
-    // ±1 % at Δt = 1e-3 s too) are left out.
+    // speed never exceeds its final plateau (the mean of the last three steps) by more than 1 %
+    // (the plateau's wander as the disk crosses elements, ±1 % at Δt = 1e-3 s too), and once the
+    // changes smaller than that wander are left out, they never alternate in sign.
     let scene = settling_scene(&[("dt = 1e-3", "dt = 5e-2"), ("output_interval = 0.01", "output_interval = 0.1")]);
     let samples = settle(&scene, "large-dt");
     assert!(samples.len() >= 10);
-    let top = samples.iter().map(|s| s.terminal).fold(0.0, f64::max);
     let speeds: Vec<f64> = samples.iter().map(|s| -s.velocity).collect();
-    eprintln!("speeds at Δt = 0.05 s: {speeds:.4?}, largest terminal slip {top:.4}");
+    let plateau = speeds[speeds.len() - 3..].iter().sum::<f64>() / 3.0;
+    eprintln!("speeds at Δt = 0.05 s: {speeds:.4?}, plateau {plateau:.4}");
     for (s, speed) in samples.iter().zip(&speeds) {
-        assert!(*speed < 1.02 * top, "t = {}: speed {speed} overshoots the terminal slip {top}", s.time);
+        assert!(*speed < 1.01 * plateau, "t = {}: speed {speed} overshoots the plateau {plateau}", s.time);
     }
-    let changes: Vec<f64> = speeds.windows(2).map(|w| w[1] - w[0]).filter(|dv| dv.abs() > 0.01 * top).collect();
-    let alternations = changes.windows(3).filter(|w| w[0] * w[1] < 0.0 && w[1] * w[2] < 0.0).count();
-    assert_eq!(alternations, 0, "the velocity oscillates: changes {changes:?}");
+    let changes: Vec<f64> = speeds.windows(2).map(|w| w[1] - w[0]).filter(|dv| dv.abs() > 0.01 * plateau).collect();
+    assert!(changes.windows(2).all(|w| w[0] * w[1] > 0.0), "the velocity oscillates: changes {changes:?}");
 }
 
 #[test]
@@ -124,15 +122,21 @@ fn a_grain_of_the_fluids_density_stays_put() {
 
 #[test]
 fn the_fluid_loses_the_momentum_the_grains_receive() {
-    // Every step: ∫ f dΩ = Σ_i f_i ∫N_i dΩ (the reaction the fluid carries into the next step)
-    // equals −Σ_p F_drag,p (the drag the grains advance with), to round-off (1e-12 relative).
-    // The pressure part is exchanged inside the fluid's equation (−φ∇p), not through f.
-    let scene = settling_scene(&[]);
+    // Every step the fluid's force Σ_i (f_i − β_i u_i) ∫N_i dΩ (explicit density and implicit
+    // friction at the end-of-step fluid velocity) equals −Σ_p F_drag,p, the drag the grains
+    // advance with, to round-off (1e-12 relative). The pressure part is exchanged inside the
+    // fluid's equation (−φ∇p), not through the force. Checked with the predictor–corrector
+    // off: with it, the grains advance with α f₀ + (1 − α) f₁ while the fluid keeps the
+    // corrector's solve, whose own balance is this one.
+    let scene = settling_scene(&[("dt = 1e-3", "dt = 1e-3\npredictor_corrector = false")]);
     let out = scratch("momentum");
     let mut checked = 0;
     run_in_process(&scene, &out, |c| {
         let f = c.fluid.as_ref().unwrap();
-        let on_fluid = (0..2).map(|k| f.fluid.force.iter().zip(f.coupling.nodal_area()).map(|(v, a)| v[k] * a).sum::<f64>()).collect::<Vec<_>>();
+        let fl = &f.fluid;
+        let on_fluid: Vec<f64> = (0..2)
+            .map(|k| (0..fl.mesh.nodes.len()).map(|i| (fl.force[i][k] - fl.friction[i] * fl.velocity(i)[k] / fl.phi[i]) * f.coupling.nodal_area()[i]).sum())
+            .collect();
         let on_grains = c.forces.iter().fold([0.0; 2], |s, f| [s[0] + f.drag[0], s[1] + f.drag[1]]);
         for k in 0..2 {
             let scale = on_grains[1].abs().max(1e-30);

@@ -10,7 +10,8 @@
 //!         + ∫ τ (u·∇w)·r_M + ∫ ρ τ_c (∇·w)(∇·v + ∂φ/∂t)                       [SUPG, LSIC]
 //!   R_q = ∫ q (∂φ/∂t + ∇·v) + ∫ (τ/ρ) ∇q·r_M                                      [PSPG]
 //! with the strong momentum residual r_M = ρ(v − vⁿ)/Δt + ρ∇·(v ⊗ u) − 2η d(u)∇φ + ∇p − f − φρg
-//! (with [`Physics::solid_pressure`], both R_w and r_M also get −(1 − φ)∇p: −φ∇p in all)
+//! (with [`Physics::solid_pressure`], both R_w and r_M also get −(1 − φ)∇p: −φ∇p in all), and
+//! the grains' implicit friction +β u in both (lumped in R_w).
 //! (the second derivatives of P1 fields vanish), ∂φ/∂t = (φ − φⁿ)/Δt, and the element parameters
 //! τ = [(2/Δt)² + (2|u|/h)² + (4ν/h²)²]^(−1/2), τ_c = |u| h min(½, |u| h / (6ν)), ν = η/ρ,
 //! h the diameter of the disc of the triangle's area.
@@ -55,6 +56,10 @@ pub struct ElementData {
     pub v_old: [[f64; 2]; 3],
     /// External force density on the fluid (N/m³), e.g. the particles' reaction.
     pub force: [[f64; 2]; 3],
+    /// Nodal friction coefficient β (kg/(m³·s)) of an implicit force −β u, u = v/φ, integrated
+    /// with nodal (lumped) quadrature, ∫ N_i β u ≈ β_i u_i ∫N_i: the implicit part of the grains'
+    /// drag, whose total Σ_i β_i u_i ∫N_i is then exactly what the grains receive.
+    pub friction: [f64; 3],
     /// Per local edge k (nodes k, k+1): its outward normal times its length if it lies on an open
     /// boundary, else zero.
     pub open_edges: [[f64; 2]; 3],
@@ -110,6 +115,12 @@ pub fn residual(e: &ElementData, k: &Physics, x: &[D; DOFS]) -> [D; DOFS] {
             r[3 * i + a] += (viscous + pressure + lsic).scale(e.area);
         }
     }
+    // Implicit friction with the grains, lumped: ∫ N_i β u ≈ β_i u_i A/3 per element.
+    for i in 0..3 {
+        for a in 0..2 {
+            r[3 * i + a] += u[i][a].scale(e.friction[i] * e.area / 3.0);
+        }
+    }
     // Open boundaries: −∫_Γ ηφ (∇u)ᵀn · w ds turns the natural condition of the stress form,
     // (2ηφ d(u) − p I) n = −p₀ n, into the do-nothing condition (ηφ ∇u − p I) n = −p₀ n, which
     // fully developed (e.g. Poiseuille) outflow satisfies.
@@ -152,7 +163,8 @@ pub fn residual(e: &ElementData, k: &Physics, x: &[D; DOFS]) -> [D; DOFS] {
                 r[3 * i + a] += local.scale(w * bary[i]);
             }
             let viscous = (strain[a][0] * grad_phi[0] + strain[a][1] * grad_phi[1]).scale(2.0 * k.eta);
-            strong[a] = local + (-viscous) + grad_p[a];
+            let friction = uq[a].scale(interp_f(e.friction));
+            strong[a] = local + friction + (-viscous) + grad_p[a];
         }
         let speed = (uq[0] * uq[0] + uq[1] * uq[1]).sqrt();
         let advective = if k.advection { (speed.scale(2.0 / h)) * (speed.scale(2.0 / h)) } else { D::ZERO };

@@ -84,6 +84,9 @@ pub struct Fluid {
     pub phi_old: Vec<f64>,
     /// External force density on the fluid per node (N/m³).
     pub force: Vec<[f64; 2]>,
+    /// Implicit friction with the grains per node, β_i (kg/(m³·s)): the momentum equation gets
+    /// −β_i u_i (u = v/φ) at node i besides `force` ([`crate::element::ElementData::friction`]).
+    pub friction: Vec<f64>,
     pub time: f64,
     pub steps: u64,
 }
@@ -96,6 +99,7 @@ pub struct FluidState {
     pub phi: Vec<f64>,
     pub phi_old: Vec<f64>,
     pub force: Vec<[f64; 2]>,
+    pub friction: Vec<f64>,
     pub time: f64,
     pub steps: u64,
     /// Target of the pinned pressure of a closed domain (moved by every zero-mean shift).
@@ -124,6 +128,7 @@ impl Fluid {
             phi: self.phi.clone(),
             phi_old: self.phi_old.clone(),
             force: self.force.clone(),
+            friction: self.friction.clone(),
             time: self.time,
             steps: self.steps,
             pinned_pressure: self.constraints.value[dof(0, 2)],
@@ -136,6 +141,7 @@ impl Fluid {
         self.phi.clone_from(&state.phi);
         self.phi_old.clone_from(&state.phi_old);
         self.force.clone_from(&state.force);
+        self.friction.clone_from(&state.friction);
         self.time = state.time;
         self.steps = state.steps;
         self.constraints.value[dof(0, 2)] = state.pinned_pressure;
@@ -163,7 +169,7 @@ impl Fluid {
                 x[i] = constraints.value[i];
             }
         }
-        Ok(Self { mesh, physics, newton, constraints, system, geometry, open_edges, x, phi: vec![1.0; n], phi_old: vec![1.0; n], force: vec![[0.0; 2]; n], time: 0.0, steps: 0 })
+        Ok(Self { mesh, physics, newton, constraints, system, geometry, open_edges, x, phi: vec![1.0; n], phi_old: vec![1.0; n], force: vec![[0.0; 2]; n], friction: vec![0.0; n], time: 0.0, steps: 0 })
     }
 
     /// Sets the porosity now and at the previous step (a porosity that has not been changing).
@@ -221,6 +227,7 @@ impl Fluid {
                     phi_old: at(&|i| self.phi_old[i]),
                     v_old: t.map(|i| v_old[i as usize]),
                     force: t.map(|i| self.force[i as usize]),
+                    friction: t.map(|i| self.friction[i as usize]),
                     open_edges,
                 }
             })

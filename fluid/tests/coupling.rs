@@ -186,10 +186,18 @@ fn stirred_fluid(random: &mut Random) -> Fluid {
     fluid
 }
 
+/// The implicit drag prepared from the fluid as it is, and the forces on the disks with it (no
+/// fluid step between: u_f⁺ is the current fluid velocity).
+fn drag_and_forces(coupling: &mut Coupling, fluid: &mut Fluid, disks: &[DiskState], dt: f64, forces: &mut [DiskForce]) -> Result<fluid::coupling::ForceReport, CouplingError> {
+    coupling.prepare_drag(fluid, disks, dt)?;
+    coupling.forces_on(fluid, disks, forces)
+}
+
 #[test]
-fn the_fluid_receives_exactly_minus_the_force_on_the_disks() {
-    // ∫ f dΩ of the P1 field (Σ_e A_e/3 Σ_k f_k, exact) against −Σ_p F_p: a sum of ~300 terms,
-    // each exact to ~ε: 1e-13 relative to Σ|F_p|.
+fn the_fluid_receives_exactly_minus_the_drag_on_the_disks() {
+    // The fluid's force Σ_i (f_i − β_i u_i) ∫N_i (explicit density and implicit friction, lumped)
+    // against −Σ_p F_drag,p: a sum of ~300 terms, each exact to ~ε: 1e-13 relative to Σ|F_drag|.
+    // The pressure part is the fluid's own −φ∇p, not exchanged.
     let mut random = Random(5);
     let mut fluid = stirred_fluid(&mut random);
     let mut disks = test_disks(&fluid.mesh, &mut random, 0.03, 0.8);
@@ -199,20 +207,15 @@ fn the_fluid_receives_exactly_minus_the_force_on_the_disks() {
     for method in [PorosityMethod::Lumped, PorosityMethod::Exact] {
         let mut coupling = Coupling::new(&fluid.mesh, settings(method, 0.2));
         let mut forces = vec![DiskForce::default(); disks.len()];
-        let report = coupling.forces_on(&mut fluid, &disks, 1e-3, &mut forces).unwrap();
-        let mut on_fluid = [0.0; 2];
-        for (e, t) in fluid.mesh.triangles.iter().enumerate() {
-            for &n in t {
-                for c in 0..2 {
-                    on_fluid[c] += fluid.mesh.area(e) / 3.0 * fluid.force[n as usize][c];
-                }
-            }
-        }
-        let scale: f64 = forces.iter().map(|f| f.drag[0].abs() + f.drag[1].abs() + f.pressure[0].abs() + f.pressure[1].abs()).sum();
+        let report = drag_and_forces(&mut coupling, &mut fluid, &disks, 1e-3, &mut forces).unwrap();
+        let area = coupling.nodal_area();
+        let n = fluid.mesh.nodes.len();
+        let on_fluid: Vec<f64> = (0..2).map(|c| (0..n).map(|i| (fluid.force[i][c] - fluid.friction[i] * fluid.velocity(i)[c] / fluid.phi[i]) * area[i]).sum()).collect();
+        let scale: f64 = forces.iter().map(|f| f.drag[0].abs() + f.drag[1].abs()).sum();
         for c in 0..2 {
-            let on_disks: f64 = forces.iter().map(|f| f.drag[c] + f.pressure[c]).sum();
+            let on_disks: f64 = forces.iter().map(|f| f.drag[c]).sum();
             assert!((on_fluid[c] + on_disks).abs() <= 1e-13 * scale, "{method:?}: {} vs {}", on_fluid[c], on_disks);
-            assert!((report.drag[c] + report.pressure[c] - on_disks).abs() <= 1e-13 * scale);
+            assert!((report.drag[c] - on_disks).abs() <= 1e-13 * scale);
         }
         assert!(report.max_reynolds > 0.0);
     }
@@ -231,7 +234,7 @@ fn a_grain_of_the_fluids_density_neither_rises_nor_sinks() {
         let mut coupling = Coupling::new(&fluid.mesh, settings(method, 0.2));
         let mut forces = vec![DiskForce::default(); disks.len()];
         coupling.porosity_from(&mut fluid, &disks).unwrap();
-        coupling.forces_on(&mut fluid, &disks, 1e-2, &mut forces).unwrap();
+        drag_and_forces(&mut coupling, &mut fluid, &disks, 1e-2, &mut forces).unwrap();
         for (d, f) in disks.iter().zip(&forces) {
             let weight = [G[0] / d.inverse_mass, G[1] / d.inverse_mass];
             let scale = RHO * d.volume * 9.81;
@@ -245,11 +248,10 @@ fn a_grain_of_the_fluids_density_neither_rises_nor_sinks() {
 
 #[test]
 fn a_fluid_at_rest_around_resting_grains_stays_hydrostatic() {
-    // Neutral grains and immobile heavy ones, at rest in a hydrostatic fluid: the reaction
-    // f_i = (1 − φ_i) ρ_f g and the body force φ_i ρ_f g add up to ρ_f g at every node, which a
-    // linear pressure balances exactly: one coupled step leaves the fluid at rest (|v| at the
-    // round-off of residuals ~1e-12 N/m over a Jacobian ~ρ A/Δt: 1e-12 m/s) and the pressure
-    // hydrostatic (1e-9 relative).
+    // Neutral grains and immobile heavy ones, at rest in a hydrostatic fluid: no drag, and the
+    // fluid's −φ∇p + φρ_f g vanishes for the linear hydrostatic pressure at every point, so one
+    // coupled step leaves the fluid at rest (|v| at the round-off of residuals ~1e-12 N/m over a
+    // Jacobian ~ρ A/Δt: 1e-12 m/s) and the pressure hydrostatic (1e-9 relative).
     let mut random = Random(13);
     for method in [PorosityMethod::Lumped, PorosityMethod::Exact] {
         let mut fluid = water_box(jittered_square(10, &mut random));
@@ -265,8 +267,9 @@ fn a_fluid_at_rest_around_resting_grains_stays_hydrostatic() {
         assert_eq!(report.clamped_nodes, 0);
         fluid.set_initial_porosity(&phi).unwrap();
         let mut forces = vec![DiskForce::default(); disks.len()];
-        coupling.forces_on(&mut fluid, &disks, 1e-3, &mut forces).unwrap();
+        coupling.prepare_drag(&mut fluid, &disks, 1e-3).unwrap();
         assert!(fluid.advance(1e-3).unwrap().converged);
+        coupling.forces_on(&fluid, &disks, &mut forces).unwrap();
         let speed = (0..fluid.mesh.nodes.len()).map(|n| fluid.velocity(n)[0].hypot(fluid.velocity(n)[1])).fold(0.0, f64::max);
         assert!(speed < 1e-12, "{method:?}: |v| = {speed}");
         let p_scale = RHO * 9.81;
@@ -297,7 +300,7 @@ fn implicit_drag_settles_at_the_drag_laws_terminal_velocity() {
         let u_t = law.terminal_slip(weight, phi, 2e-3);
         let mut force = [DiskForce::default()];
         sand.velocity = [0.0, -u_t];
-        coupling.forces_on(&mut fluid, &[sand], 1e-3, &mut force).unwrap();
+        drag_and_forces(&mut coupling, &mut fluid, &[sand], 1e-3, &mut force).unwrap();
         let m = 1.0 / sand.inverse_mass;
         let net = m * G[1] + force[0].pressure[1] + force[0].drag[1];
         assert!(net.abs() < 1e-10 * m * 9.81, "{exponent:?}: net {net}");
@@ -305,7 +308,7 @@ fn implicit_drag_settles_at_the_drag_laws_terminal_velocity() {
         for dt in [1e-4, 1e-2, 1.0] {
             sand.velocity = [0.0, 0.0];
             for _ in 0..400.max((1.0 / dt) as usize) {
-                coupling.forces_on(&mut fluid, &[sand], dt, &mut force).unwrap();
+                drag_and_forces(&mut coupling, &mut fluid, &[sand], dt, &mut force).unwrap();
                 sand.velocity[1] += dt * sand.inverse_mass * (m * G[1] + force[0].pressure[1] + force[0].drag[1]);
             }
             assert!((-sand.velocity[1] / u_t - 1.0).abs() < 1e-10, "{exponent:?}, Δt {dt}: {} vs {u_t}", -sand.velocity[1]);
@@ -329,11 +332,11 @@ fn bad_disks_are_named() {
     broken = good;
     broken.velocity[1] = f64::NAN;
     let mut forces = [DiskForce::default()];
-    assert!(matches!(coupling.forces_on(&mut fluid, &[broken], 1e-3, &mut forces), Err(CouplingError::Invalid { disk: 0, field: "velocity y", .. })));
+    assert!(matches!(drag_and_forces(&mut coupling, &mut fluid, &[broken], 1e-3, &mut forces), Err(CouplingError::Invalid { disk: 0, field: "velocity y", .. })));
     broken = good;
     broken.inverse_mass = -2.0;
-    assert!(matches!(coupling.forces_on(&mut fluid, &[broken], 1e-3, &mut forces), Err(CouplingError::Invalid { field: "inverse mass", .. })));
-    assert!(matches!(coupling.forces_on(&mut fluid, &[good, good], 1e-3, &mut forces), Err(CouplingError::Count { disks: 2, forces: 1 })));
+    assert!(matches!(drag_and_forces(&mut coupling, &mut fluid, &[broken], 1e-3, &mut forces), Err(CouplingError::Invalid { field: "inverse mass", .. })));
+    assert!(matches!(drag_and_forces(&mut coupling, &mut fluid, &[good, good], 1e-3, &mut forces), Err(CouplingError::Count { disks: 2, forces: 1 })));
 }
 
 #[test]

@@ -31,6 +31,7 @@ fn random_element(rng: &mut Rng) -> ElementData {
         phi_old: std::array::from_fn(|_| rng.uniform(0.4, 1.0)),
         v_old: std::array::from_fn(|_| [rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1)]),
         force: std::array::from_fn(|_| [rng.uniform(-100.0, 100.0), rng.uniform(-100.0, 100.0)]),
+        friction: std::array::from_fn(|_| rng.uniform(0.0, 1e4)),
         open_edges,
     }
 }

@@ -17,10 +17,11 @@ pub struct GrainStep {
 }
 
 impl Participant {
-    /// [`Participant::initialize`] for a coupled run: also tracks the grains' contact forces.
+    /// [`Participant::initialize`] for a coupled run: also finds the initial contacts, whose
+    /// count the first disk states carry.
     pub fn initialize_coupled(loaded: &crate::scene::LoadedScene, out: &std::path::Path, vtk_root: &std::path::Path) -> Result<Self, RunError> {
         let mut grains = Self::initialize(loaded, out, vtk_root, true)?;
-        grains.world.track_contact_impulses();
+        grains.world.detect(0.0);
         Ok(grains)
     }
 
@@ -52,9 +53,10 @@ impl Participant {
 /// The state of every disk: centre, velocity of the centre u + ω × r, its grain's ω, radius,
 /// volume π r² · `volume_scale`, the inverse of its share of the grain's mass,
 /// 1/m_k = 1/(m_grain · r_k² / Σ_j r_j²) (the mass its drag acts on in the implicit scheme), and
-/// the same share of the grain's mean contact force over the last step (zero when untracked).
+/// the number of its grain's touching contacts ([`World::touching_contacts`]).
 pub fn disk_states(world: &World, volume_scale: f64) -> Vec<DiskState> {
     let (b, d) = (&world.bodies, &world.disks);
+    let contacts = world.touching_contacts();
     let mut grain_area = vec![0.0; b.len()];
     for i in 0..d.len() {
         grain_area[d.body[i] as usize] += PI * d.radius[i] * d.radius[i];
@@ -65,10 +67,6 @@ pub fn disk_states(world: &World, volume_scale: f64) -> Vec<DiskState> {
             let r = d.world[i] - b.position[k];
             let u = b.velocity[k] + Vec2::new(-r.y, r.x) * b.omega[k];
             let area = PI * d.radius[i] * d.radius[i];
-            let contact = match world.contact_impulse.get(k) {
-                Some(p) if world.contact_duration > 0.0 => p * (area / grain_area[k] / world.contact_duration),
-                _ => Vec2::zeros(),
-            };
             DiskState {
                 position: [d.world[i].x, d.world[i].y],
                 velocity: [u.x, u.y],
@@ -77,9 +75,8 @@ pub fn disk_states(world: &World, volume_scale: f64) -> Vec<DiskState> {
                 volume: area * volume_scale,
                 inverse_mass: b.inv_mass[k] * grain_area[k] / area,
                 grain: k as u32,
-                reserved: 0,
+                contacts: contacts[k],
                 grain_position: [b.position[k].x, b.position[k].y],
-                contact_force: [contact.x, contact.y],
             }
         })
         .collect()

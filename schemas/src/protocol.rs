@@ -33,7 +33,7 @@ impl Role {
     }
 }
 
-/// State of one disk at the time of its header, as the fluid needs it (104 bytes).
+/// State of one disk at the time of its header, as the fluid needs it (88 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("grainflow::DiskState")]
@@ -53,15 +53,12 @@ pub struct DiskState {
     pub inverse_mass: f64,
     /// Index of the grain the disk belongs to.
     pub grain: u32,
-    /// Padding, zero.
-    pub reserved: u32,
+    /// Touching contacts of its grain (gap within the contact tolerance): 0 for a free grain.
+    /// The implicit drag predicts no acceleration from gravity and pressure for a grain held by
+    /// contacts (their reaction, unknown to the fluid, balances them).
+    pub contacts: u32,
     /// Centre of the disk's grain (m), the point the force's torque is taken about.
     pub grain_position: [f64; 2],
-    /// Mean contact force on the disk's share of its grain over the last step (N/m): the
-    /// grain's contact force times the disk's mass share. With gravity and the pressure force it
-    /// is the load the implicit drag's velocity prediction uses: a grain held by its contacts
-    /// is not predicted to accelerate.
-    pub contact_force: [f64; 2],
 }
 
 /// Interaction force of the fluid on one disk, applied at the disk's centre (32 bytes).
@@ -70,7 +67,8 @@ pub struct DiskState {
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("grainflow::DiskForce")]
 pub struct DiskForce {
-    /// Drag, −γ_eff (u_p − u_f) with the implicit (Patankar) coefficient (N/m).
+    /// Drag with the implicit (Patankar) coefficient (N/m): −γ_eff [(u_p − u_f) + Δt W/m], W the
+    /// load m g + F_pressure of a free grain, 0 for a grain held by contacts.
     pub drag: [f64; 2],
     /// Pressure-gradient force (buoyancy included), −V_p ∇p (N/m).
     pub pressure: [f64; 2],
@@ -259,7 +257,7 @@ mod tests {
     /// The sizes documented in docs/protocol.md: a foreign solver relies on them.
     #[test]
     fn layouts_have_the_documented_sizes() {
-        assert_eq!(size_of::<DiskState>(), 104);
+        assert_eq!(size_of::<DiskState>(), 88);
         assert_eq!(size_of::<DiskForce>(), 32);
         assert_eq!(size_of::<ParticlesHeader>(), 40);
         assert_eq!(size_of::<ForcesHeader>(), 56);

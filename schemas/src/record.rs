@@ -260,7 +260,7 @@ macro_rules! layout {
 }
 
 fn disk_state_layout() -> Layout {
-    layout!(DiskState { position: "m", velocity: "m/s", angular_velocity: "rad/s", radius: "m", volume: "m^2", inverse_mass: "m/kg", grain: "", reserved: "", grain_position: "m", contact_force: "N/m" })
+    layout!(DiskState { position: "m", velocity: "m/s", angular_velocity: "rad/s", radius: "m", volume: "m^2", inverse_mass: "m/kg", grain: "", contacts: "", grain_position: "m" })
 }
 
 fn disk_force_layout() -> Layout {

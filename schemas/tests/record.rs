@@ -28,7 +28,7 @@ fn step_messages(n: u64) -> Vec<Message> {
     let disks = (0..3)
         .map(|i| {
             let x = n as f64 + i as f64 / 10.0;
-            DiskState { position: [x, -x], velocity: [x + 0.01, x + 0.02], angular_velocity: x + 0.03, radius: 1e-3 + x, volume: 2e-6 * x, inverse_mass: 4.0 + x, grain: i, reserved: 0, grain_position: [x + 0.5, x - 0.5], contact_force: [x - 0.25, 2.0 * x] }
+            DiskState { position: [x, -x], velocity: [x + 0.01, x + 0.02], angular_velocity: x + 0.03, radius: 1e-3 + x, volume: 2e-6 * x, inverse_mass: 4.0 + x, grain: i, contacts: 2 * i, grain_position: [x + 0.5, x - 0.5] }
         })
         .collect::<Vec<_>>();
     let forces = (0..3).map(|i| DiskForce { drag: [n as f64 - i as f64, 1.5], pressure: [0.25 * i as f64, -(n as f64)] }).collect::<Vec<_>>();
@@ -104,7 +104,7 @@ fn offsets(type_name: &str) -> Vec<(&'static str, usize)> {
         ($t:ty: $($f:ident),*) => { vec![$((stringify!($f), offset_of!($t, $f))),*] };
     }
     match type_name {
-        "grainflow::DiskState" => of!(DiskState: position, velocity, angular_velocity, radius, volume, inverse_mass, grain, reserved, grain_position),
+        "grainflow::DiskState" => of!(DiskState: position, velocity, angular_velocity, radius, volume, inverse_mass, grain, contacts, grain_position),
         "grainflow::DiskForce" => of!(DiskForce: drag, pressure),
         "grainflow::ParticlesHeader" => of!(ParticlesHeader: step, time, phase, count, kinetic_energy, substeps, unconverged),
         "grainflow::ForcesHeader" => of!(ForcesHeader: step, time, phase, count, newton_iterations, converged, residual, solid_volume, min_porosity),

@@ -1,9 +1,11 @@
-//! Interaction force between the fluid and one disk (DESIGN.md §4), and its reaction on the
-//! fluid as a nodal force density.
+//! Interaction force between the fluid and one disk (DESIGN.md §4), and the drag's share on
+//! the fluid as an explicit force density plus an implicit nodal friction.
 //!
 //! On disk p: F_p = F_drag + F_pressure with F_pressure = −V_p ∇p(x_p) and the implicit
-//! (Patankar) drag F_drag = −γ_eff (u⁺ − u_f) of [`disk_force`]. On the fluid: −F_p, spread with
-//! the porosity's kernel ([`reaction_density`]).
+//! (Patankar) drag of [`implicit_drag`], implicit in both the disk's velocity and the fluid's:
+//! the fluid step solves with the drag's dependence on its own velocity ([`drag_on_fluid`]), so
+//! that a dense packing, where γ is large, is a Darcy resistance the fluid meets within the step
+//! instead of a force that lags one step behind and lets the fluid accelerate through the grains.
 //!
 //! Why the pressure part is not in the reaction: the fluid's momentum equation (DESIGN.md eq. 2)
 //! written with the full −∇p and the reaction f = −Σ(F_drag + F_pressure) is, in the continuum,
@@ -19,7 +21,6 @@ use super::locator::Location;
 use super::porosity::Kernel;
 use crate::solver::Fluid;
 use crate::system::dof;
-use schemas::protocol::DiskForce;
 use schemas::protocol::DiskState;
 
 /// The fluid interpolated at a disk's centre.
@@ -55,48 +56,66 @@ pub fn fluid_at(fluid: &Fluid, location: &Location) -> FluidAt {
     at
 }
 
-/// Force of the fluid on `disk` over a coupling step `dt` (forces held constant over it), with
-/// gravity `gravity` (m/s²) and the drag `law`:
-///   F_pressure = −V_p ∇p,
-///   F_drag = −γ_eff [(u − u_f) + Δt W/m],  γ_eff = γ / (1 + Δt γ / m),
-///   W = m g + F_pressure + F_contact,
-/// with γ = γ(|u − u_f|, φ, 2r) at the current slip and m = 1 / `inverse_mass`. This is
-/// F_drag = −γ (u⁺ − u_f) for the velocity u⁺ = u + Δt (W + F_drag)/m the free particle reaches
-/// at the end of the step (Patankar: the drag implicit in the particle velocity). At a steady
-/// slip (u⁺ = u) it gives F_drag = −W: the terminal slip is exactly the drag law's.
-/// The contact force of the last step is part of the load W: a grain resting in a packing is not
-/// predicted to accelerate (W ≈ 0, so F_drag ≈ −γ_eff (u − u_f)), whereas leaving it out would
-/// make the drag carry the whole packing's submerged weight (F_drag → −m g − F_pressure as
-/// Δt γ/m grows) and fluidise it. `inverse_mass` = 0 is an immobile disk (u⁺ = u):
-/// F_drag = −γ (u − u_f).
-pub fn disk_force(disk: &DiskState, fluid: &FluidAt, law: &DragLaw, gravity: [f64; 2], dt: f64) -> DiskForce {
-    let pressure = fluid.pressure_gradient.map(|g| -disk.volume * g);
-    let slip = [disk.velocity[0] - fluid.velocity[0], disk.velocity[1] - fluid.velocity[1]];
-    let gamma = law.gamma(slip[0].hypot(slip[1]), fluid.porosity, 2.0 * disk.radius);
-    let inverse_mass = disk.inverse_mass;
-    let drag = if inverse_mass > 0.0 {
-        let gamma_eff = gamma / (1.0 + dt * gamma * inverse_mass);
-        std::array::from_fn(|c| -gamma_eff * (slip[c] + dt * (gravity[c] + (pressure[c] + disk.contact_force[c]) * inverse_mass)))
-    } else {
-        slip.map(|s| -gamma * s)
-    };
-    DiskForce { drag, pressure }
+/// The implicit drag of one disk over a coupling step of `dt` (DESIGN.md §4, Patankar), fixed
+/// before the fluid step from the fluid at its start (`at`) and gravity `gravity`:
+///   F_drag = −γ_eff (a − u_f⁺),  γ_eff = γ / (1 + Δt γ / m),  a = u + Δt W/m,
+/// γ = γ(|u − u_f|, φ, 2r) at the slip at the step's start, u_f⁺ the fluid velocity at the
+/// disk after the step (the fluid solves with −γ_eff (u_f⁺ − a) implicitly), and W = m g +
+/// F_pressure the load of a free grain. This is F_drag = −γ (u⁺ − u_f⁺) for the velocity
+/// u⁺ = u + Δt (W + F_drag)/m the free disk reaches: at a steady slip it gives F_drag = −W, the
+/// drag law's terminal slip.
+///
+/// A grain held by contacts (`contacts` > 0) does not accelerate under W: the contacts'
+/// reaction, which the fluid does not know, balances it (W = 0, a = u). Predicting free flight
+/// for it would make the drag carry the packing's whole submerged weight and fluidise a resting
+/// column. `inverse_mass` = 0 is an immobile disk: γ_eff = γ, a = u.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ImplicitDrag {
+    pub gamma_eff: f64,
+    /// a (m/s).
+    pub target: [f64; 2],
 }
 
-/// The reaction of the disks' drag on the fluid as a nodal force density (N/m³, per unit depth
-/// N/m over m²): f_i = −Σ_p w_pi F_drag,p / ∫N_i dΩ, with the porosity's weights w_pi. For the P1
-/// field f, ∫ f dΩ = Σ_i f_i ∫N_i dΩ = −Σ_p F_drag,p (Σ_i w_pi = 1): the drag momentum the disks
-/// receive, the fluid loses (the pressure part is the fluid's own −φ∇p, see the module).
-pub fn reaction_density(kernel: &Kernel, forces: &[DiskForce], nodal_area: &[f64], density: &mut [[f64; 2]]) {
+pub fn implicit_drag(disk: &DiskState, at: &FluidAt, law: &DragLaw, gravity: [f64; 2], dt: f64) -> ImplicitDrag {
+    let slip = [disk.velocity[0] - at.velocity[0], disk.velocity[1] - at.velocity[1]];
+    let gamma = law.gamma(slip[0].hypot(slip[1]), at.porosity, 2.0 * disk.radius);
+    let m_inv = disk.inverse_mass;
+    if m_inv == 0.0 {
+        return ImplicitDrag { gamma_eff: gamma, target: disk.velocity };
+    }
+    let free = if disk.contacts == 0 { dt } else { 0.0 };
+    let pressure = at.pressure_gradient.map(|g| -disk.volume * g);
+    let target = std::array::from_fn(|c| disk.velocity[c] + free * (gravity[c] + pressure[c] * m_inv));
+    ImplicitDrag { gamma_eff: gamma / (1.0 + dt * gamma * m_inv), target }
+}
+
+/// The drags' explicit force density and implicit friction on the fluid, per node:
+///   f_i = Σ_p w_pi γ_eff,p a_p / ∫N_i,  β_i = Σ_p w_pi γ_eff,p / ∫N_i,
+/// so that the fluid's force at node i is f_i − β_i u_i, with the porosity's weights w_pi.
+/// With the drag evaluated on u_f⁺(x_p) = Σ_i w_pi u_i, Σ_i (f_i − β_i u_i) ∫N_i = −Σ_p F_drag,p
+/// exactly: the momentum the disks receive, the fluid loses.
+pub fn drag_on_fluid(kernel: &Kernel, drags: &[ImplicitDrag], nodal_area: &[f64], density: &mut [[f64; 2]], friction: &mut [f64]) {
     density.fill([0.0; 2]);
-    for (p, force) in forces.iter().enumerate() {
+    friction.fill(0.0);
+    for (p, d) in drags.iter().enumerate() {
         for &(node, w) in kernel.weights(p) {
+            let n = node as usize;
+            friction[n] += w * d.gamma_eff;
             for c in 0..2 {
-                density[node as usize][c] -= w * force.drag[c];
+                density[n][c] += w * d.gamma_eff * d.target[c];
             }
         }
     }
-    for (f, &area) in density.iter_mut().zip(nodal_area) {
+    for ((f, b), &area) in density.iter_mut().zip(friction.iter_mut()).zip(nodal_area) {
         *f = f.map(|v| v / area);
+        *b /= area;
     }
+}
+
+/// The fluid velocity a disk's drag sees after the step, u_f⁺ = Σ_i w_pi v_i/φ_i.
+pub fn kernel_velocity(fluid: &Fluid, weights: &[(u32, f64)]) -> [f64; 2] {
+    weights.iter().fold([0.0; 2], |u, &(node, w)| {
+        let (n, phi) = (node as usize, fluid.phi[node as usize]);
+        [u[0] + w * fluid.x[dof(n, 0)] / phi, u[1] + w * fluid.x[dof(n, 1)] / phi]
+    })
 }

@@ -1,12 +1,11 @@
 //! The fluid side of the fluid–grain coupling (DESIGN.md §3–4), as a library for the fluid's
-//! co-simulation adapter: porosity on the mesh from the disks before a fluid step
-//! ([`Coupling::porosity_from`]), and after it the force on every disk and their reaction on the
-//! fluid ([`Coupling::forces_on`]). No transport here: the adapter moves
-//! [`DiskState`]s in and [`DiskForce`]s out.
+//! co-simulation adapter: porosity on the mesh from the disks and their implicit drag on the
+//! fluid before a fluid step ([`Coupling::porosity_from`], [`Coupling::prepare_drag`]), and
+//! after it the force on every disk ([`Coupling::forces_on`]). No transport here: the adapter
+//! moves [`DiskState`]s in and [`DiskForce`]s out.
 //!
-//! Order of one coupled step on the fluid side: `porosity_from(disks)` → `fluid.advance(dt)` →
-//! `forces_on(disks, dt)` (writes the forces and `fluid.force`, the reaction used by the next
-//! step). With the predictor–corrector, [`Coupling::reaction`] spreads blended forces.
+//! Order of one coupled step on the fluid side: `porosity_from(disks)` →
+//! `prepare_drag(disks, dt)` → `fluid.advance(dt)` → `forces_on(disks)` (see [`step`]).
 
 pub mod drag;
 pub mod forces;
@@ -73,6 +72,8 @@ pub struct Coupling {
     locations: Vec<Location>,
     kernel: Kernel,
     phi: Vec<f64>,
+    /// The disks' implicit drag of the current step.
+    drags: Vec<forces::ImplicitDrag>,
 }
 
 impl Coupling {
@@ -84,7 +85,7 @@ impl Coupling {
                 nodal_area[n as usize] += mesh.area(e) / 3.0;
             }
         }
-        Self { settings, locator: Locator::new(mesh), nodal_area, locations: Vec::new(), kernel: Kernel::default(), phi: vec![1.0; mesh.nodes.len()] }
+        Self { settings, locator: Locator::new(mesh), nodal_area, locations: Vec::new(), kernel: Kernel::default(), phi: vec![1.0; mesh.nodes.len()], drags: Vec::new() }
     }
 
     pub fn locator(&self) -> &Locator {
@@ -114,39 +115,43 @@ impl Coupling {
         result
     }
 
-    /// After a fluid step of length `dt`: the force on every disk into `forces`
-    /// ([`forces::disk_force`] with the fluid's gravity, density and viscosity) and their
-    /// reaction into `fluid.force` ([`forces::reaction_density`]).
-    pub fn forces_on(&mut self, fluid: &mut Fluid, disks: &[DiskState], dt: f64, forces: &mut [DiskForce]) -> Result<ForceReport, CouplingError> {
-        if disks.len() != forces.len() {
-            return Err(CouplingError::Count { disks: disks.len(), forces: forces.len() });
-        }
+    /// Before a fluid step of `dt`: the implicit drag of every disk ([`forces::implicit_drag`])
+    /// from the fluid at the step's start, into `fluid.force` and `fluid.friction`
+    /// ([`forces::drag_on_fluid`]). [`Coupling::forces_on`] after the step uses it.
+    pub fn prepare_drag(&mut self, fluid: &mut Fluid, disks: &[DiskState], dt: f64) -> Result<(), CouplingError> {
         self.spread(&fluid.mesh, disks)?;
         let law = DragLaw { rho: fluid.physics.rho, eta: fluid.physics.eta, exponent: self.settings.drag_exponent };
-        let mut report = ForceReport::default();
-        for ((disk, location), force) in disks.iter().zip(&self.locations).zip(forces.iter_mut()) {
+        self.drags.clear();
+        for (disk, location) in disks.iter().zip(&self.locations) {
             let at = forces::fluid_at(fluid, location);
-            *force = forces::disk_force(disk, &at, &law, fluid.physics.gravity, dt);
+            self.drags.push(forces::implicit_drag(disk, &at, &law, fluid.physics.gravity, dt));
+        }
+        forces::drag_on_fluid(&self.kernel, &self.drags, &self.nodal_area, &mut fluid.force, &mut fluid.friction);
+        Ok(())
+    }
+
+    /// After the fluid step: the force on every disk into `forces`, F_drag = −γ_eff (a − u_f⁺)
+    /// with the drag prepared before the step, and F_pressure = −V ∇p⁺ at the disk's centre.
+    pub fn forces_on(&self, fluid: &Fluid, disks: &[DiskState], forces: &mut [DiskForce]) -> Result<ForceReport, CouplingError> {
+        if disks.len() != forces.len() || self.drags.len() != disks.len() {
+            return Err(CouplingError::Count { disks: disks.len(), forces: forces.len() });
+        }
+        let law = DragLaw { rho: fluid.physics.rho, eta: fluid.physics.eta, exponent: self.settings.drag_exponent };
+        let mut report = ForceReport::default();
+        for (p, (disk, location)) in disks.iter().zip(&self.locations).enumerate() {
+            let at = forces::fluid_at(fluid, location);
+            let u_f = forces::kernel_velocity(fluid, self.kernel.weights(p));
+            let d = &self.drags[p];
+            let force = DiskForce { drag: std::array::from_fn(|c| -d.gamma_eff * (d.target[c] - u_f[c])), pressure: at.pressure_gradient.map(|g| -disk.volume * g) };
             for c in 0..2 {
                 report.drag[c] += force.drag[c];
                 report.pressure[c] += force.pressure[c];
             }
-            let slip = (disk.velocity[0] - at.velocity[0]).hypot(disk.velocity[1] - at.velocity[1]);
+            let slip = (disk.velocity[0] - u_f[0]).hypot(disk.velocity[1] - u_f[1]);
             report.max_reynolds = report.max_reynolds.max(law.reynolds(slip, 2.0 * disk.radius));
+            forces[p] = force;
         }
-        forces::reaction_density(&self.kernel, forces, &self.nodal_area, &mut fluid.force);
         Ok(report)
-    }
-
-    /// The reaction of `forces` acting on `disks` as a nodal force density into `density`
-    /// (e.g. the predictor–corrector's α f₀ + (1 − α) f₁ on the fluid).
-    pub fn reaction(&mut self, mesh: &Mesh, disks: &[DiskState], forces: &[DiskForce], density: &mut [[f64; 2]]) -> Result<(), CouplingError> {
-        if disks.len() != forces.len() {
-            return Err(CouplingError::Count { disks: disks.len(), forces: forces.len() });
-        }
-        self.spread(mesh, disks)?;
-        forces::reaction_density(&self.kernel, forces, &self.nodal_area, density);
-        Ok(())
     }
 
     /// Checks and locates every disk, and builds the kernel of the settings' method.

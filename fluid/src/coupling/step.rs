@@ -1,11 +1,10 @@
 //! One coupled step on the fluid side (DESIGN.md §4), without transport: the same calls serve
 //! the fluid process (`fluid couple`) and the coupler's in-process mode.
 //!
-//! [`CoupledFluid::step`]: porosity of the grains at tⁿ → implicit fluid step → forces f₀ on the
-//! grains and their reaction on the fluid. With the predictor–corrector the state before the
-//! step is kept, and [`CoupledFluid::correct`] re-solves the step from it with the predicted
-//! grains (their porosity, the reaction of f₀), evaluates f₁ on them, and returns
-//! f = α f₀ + (1 − α) f₁, whose reaction the fluid carries into the next step.
+//! [`CoupledFluid::step`]: porosity and implicit drag of the grains at tⁿ → fluid step → forces
+//! f₀ on the grains. With the predictor–corrector the state before the step is kept, and
+//! [`CoupledFluid::correct`] re-solves the step from it with the predicted grains (their
+//! porosity and drag), evaluates f₁ on them, and returns f = α f₀ + (1 − α) f₁.
 
 use super::{Coupling, CouplingError};
 use crate::solver::{Fluid, FluidState, StepReport};
@@ -30,6 +29,10 @@ pub struct CoupledFluid {
     before: Option<FluidState>,
     /// f₀ of the current step.
     predicted: Vec<DiskForce>,
+    /// Porosity of the actual grains at the current step's start, φⁿ: the corrector's φⁿ, and the
+    /// next step's φ at its start (never a prediction's porosity).
+    actual: Vec<f64>,
+    scratch: Vec<f64>,
 }
 
 impl CoupledFluid {
@@ -37,7 +40,7 @@ impl CoupledFluid {
     /// ([`crate::element::Physics::solid_pressure`]).
     pub fn new(mut fluid: Fluid, coupling: Coupling) -> Self {
         fluid.physics.solid_pressure = true;
-        Self { fluid, coupling, before: None, predicted: Vec::new() }
+        Self { fluid, coupling, before: None, predicted: Vec::new(), actual: Vec::new(), scratch: Vec::new() }
     }
 
     /// Sets the porosity of the initial grains as φ⁰ (no ∂φ/∂t in the first step) and the fluid
@@ -49,6 +52,7 @@ impl CoupledFluid {
         let mut phi = vec![1.0; self.fluid.mesh.nodes.len()];
         let report = self.coupling.porosity(&self.fluid.mesh, disks, &mut phi)?;
         self.fluid.set_initial_porosity(&phi)?;
+        self.actual = phi;
         Ok(FluidStep { solid_volume: report.clamped_solid_volume, min_porosity: report.min_porosity, clamped_nodes: report.clamped_nodes, ..Default::default() })
     }
 
@@ -56,7 +60,7 @@ impl CoupledFluid {
     /// `keep` keeps the state before the step for [`CoupledFluid::correct`].
     pub fn step(&mut self, disks: &[DiskState], dt: f64, keep: bool, forces: &mut Vec<DiskForce>) -> Result<FluidStep, CouplingError> {
         self.before = keep.then(|| self.fluid.state());
-        let figures = self.solve(disks, dt, forces)?;
+        let figures = self.solve(disks, dt, forces, true)?;
         if keep {
             self.predicted.clone_from(forces);
         }
@@ -64,34 +68,44 @@ impl CoupledFluid {
     }
 
     /// The corrector: the step again from its start with the `predicted` grains (at tⁿ⁺¹), and
-    /// f = α f₀ + (1 − α) f₁ into `forces`; the fluid keeps the corrected state and f's reaction.
+    /// f = α f₀ + (1 − α) f₁ into `forces`; the fluid keeps the corrected state.
     pub fn correct(&mut self, predicted: &[DiskState], dt: f64, alpha: f64, forces: &mut Vec<DiskForce>) -> Result<FluidStep, CouplingError> {
         let before = self.before.take().expect("correct() follows step(.., keep = true)");
-        let reaction = std::mem::take(&mut self.fluid.force);
         self.fluid.restore(&before);
-        self.fluid.force = reaction;
-        let figures = self.solve(predicted, dt, forces)?;
+        let figures = self.solve(predicted, dt, forces, false)?;
         for (f, f0) in forces.iter_mut().zip(&self.predicted) {
             for c in 0..2 {
                 f.drag[c] = alpha * f0.drag[c] + (1.0 - alpha) * f.drag[c];
                 f.pressure[c] = alpha * f0.pressure[c] + (1.0 - alpha) * f.pressure[c];
             }
         }
-        let mut density = std::mem::take(&mut self.fluid.force);
-        self.coupling.reaction(&self.fluid.mesh, predicted, forces, &mut density)?;
-        self.fluid.force = density;
         Ok(figures)
     }
 
-    /// Porosity of `disks` → fluid step → forces on `disks` and their reaction.
-    fn solve(&mut self, disks: &[DiskState], dt: f64, forces: &mut Vec<DiskForce>) -> Result<FluidStep, CouplingError> {
+    /// Porosity and implicit drag of `disks` → fluid step → forces on `disks`. The step's
+    /// porosity change is from φⁿ of the actual grains: φⁿ⁻¹ → φⁿ for a step at tⁿ (`start`),
+    /// φⁿ → φⁿ⁺¹ of the predicted grains for the corrector.
+    fn solve(&mut self, disks: &[DiskState], dt: f64, forces: &mut Vec<DiskForce>, start: bool) -> Result<FluidStep, CouplingError> {
         let started = std::time::Instant::now();
-        let porosity = self.coupling.porosity_from(&mut self.fluid, disks)?;
+        let mut phi = std::mem::take(&mut self.scratch);
+        phi.resize(self.fluid.mesh.nodes.len(), 1.0);
+        let porosity = self.coupling.porosity(&self.fluid.mesh, disks, &mut phi);
+        let porosity = porosity.and_then(|report| {
+            self.fluid.set_porosity(&phi)?;
+            self.fluid.phi_old.copy_from_slice(&self.actual);
+            Ok(report)
+        });
+        if start {
+            std::mem::swap(&mut self.actual, &mut phi);
+        }
+        self.scratch = phi;
+        let porosity = porosity?;
+        self.coupling.prepare_drag(&mut self.fluid, disks, dt)?;
         let mut coupling_seconds = started.elapsed().as_secs_f64();
         let report = self.fluid.advance(dt)?;
         let started = std::time::Instant::now();
         forces.resize(disks.len(), DiskForce::default());
-        self.coupling.forces_on(&mut self.fluid, disks, dt, forces)?;
+        self.coupling.forces_on(&self.fluid, disks, forces)?;
         coupling_seconds += started.elapsed().as_secs_f64();
         Ok(FluidStep { report, solid_volume: porosity.clamped_solid_volume, min_porosity: porosity.min_porosity, clamped_nodes: porosity.clamped_nodes, coupling_seconds })
     }

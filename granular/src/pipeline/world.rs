@@ -82,11 +82,6 @@ pub struct World {
     /// constant over the sub-steps of a coupled step (the fluid's); empty when there is none.
     pub external_force: Vec<Vec2>,
     pub external_torque: Vec<f64>,
-    /// Contact impulse on each body summed over the accepted sub-steps of the last
-    /// [`World::advance`] (N·s/m), and their duration (s): the mean contact force the coupling
-    /// needs. Tracked only while non-empty (a coupled run sizes it), so dry runs pay nothing.
-    pub contact_impulse: Vec<Vec2>,
-    pub contact_duration: f64,
 }
 
 impl World {
@@ -106,8 +101,6 @@ impl World {
             stats: StepStats::default(),
             external_force: Vec::new(),
             external_torque: Vec::new(),
-            contact_impulse: Vec::new(),
-            contact_duration: 0.0,
         }
     }
 
@@ -118,8 +111,6 @@ impl World {
         let v_max = self.max_point_speed() + self.gravity.norm() * dt;
         let n = ((v_max * dt / step_limit).ceil() as u32).max(self.settings.min_substeps).max(1);
         let h = dt / n as f64;
-        self.contact_impulse.fill(Vec2::zeros());
-        self.contact_duration = 0.0;
         for _ in 0..n {
             self.substep(h, 0);
         }
@@ -157,7 +148,6 @@ impl World {
             self.stats.unconverged += 1;
         }
         self.store_forces(dt);
-        self.add_contact_impulses(dt);
         self.integrate(dt);
         self.last_dt = dt;
         self.stats.sub_steps += 1;
@@ -228,27 +218,15 @@ impl World {
         }
     }
 
-    /// Adds the sub-step's contact impulses to [`World::contact_impulse`] (when tracked):
-    /// body a receives n P_n + t P_t, body b its opposite.
-    fn add_contact_impulses(&mut self, dt: f64) {
-        if self.contact_impulse.len() != self.bodies.len() {
-            return;
+    /// Per body, its contacts whose gap at the start of the last sub-step was within the solver
+    /// tolerance (touching, held by the contact law).
+    pub fn touching_contacts(&self) -> Vec<u32> {
+        let mut count = vec![0; self.bodies.len()];
+        for c in self.contacts.iter().filter(|c| c.gap <= self.settings.solver.tolerance) {
+            count[c.a as usize] += 1;
+            count[c.b as usize] += 1;
         }
-        for c in &self.contacts {
-            let p = c.normal * c.impulse_n + crate::geometry::perp(c.normal) * c.impulse_t;
-            self.contact_impulse[c.a as usize] += p;
-            self.contact_impulse[c.b as usize] -= p;
-        }
-        self.contact_duration += dt;
-    }
-
-    /// Starts tracking [`World::contact_impulse`], from the contacts of the last sub-step.
-    pub fn track_contact_impulses(&mut self) {
-        self.contact_impulse = vec![Vec2::zeros(); self.bodies.len()];
-        self.contact_duration = 0.0;
-        if self.last_dt > 0.0 {
-            self.add_contact_impulses(self.last_dt);
-        }
+        count
     }
 
     /// Symplectic Euler with the post-contact velocities: x ← x + Δt u⁺, θ ← θ + Δt ω⁺.
