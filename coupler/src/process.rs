@@ -1,7 +1,7 @@
 //! The solver processes of a run: launched as children or started by hand, watched for death
 //! and silence, and stopped. The liveness contract (docs/protocol.md): a solver that exits,
-//! becomes a zombie, is stopped, or sends neither a message nor a heartbeat for
-//! [`SILENCE`] is reported within one second.
+//! becomes a zombie, is stopped, or — after the handshake and until it reports DONE — sends
+//! neither a message nor a heartbeat for [`SILENCE`] is reported within one second.
 
 use schemas::protocol::Role;
 use schemas::session::alive;

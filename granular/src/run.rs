@@ -102,10 +102,13 @@ impl Participant {
         Ok(self.vtk.write_frame(&self.world)?)
     }
 
-    /// Writes the last frame and `summary.json` (status: `rest`, `max_time` or the failure).
+    /// Writes the last frame (unless one was written at this time) and `summary.json` (status:
+    /// `rest`, `max_time` or the failure).
     pub fn finalize(&mut self, status: String) -> Result<Summary, RunError> {
         let collapse_seconds = self.started.elapsed().as_secs_f64();
-        self.vtk.write_frame(&self.world)?;
+        if self.vtk.last_time() != Some(self.world.time) {
+            self.vtk.write_frame(&self.world)?;
+        }
         let mut summary = summarise(&self.loaded, &self.world, &self.initial, status, self.steps, self.preparation_seconds, collapse_seconds);
         summary.preparation = self.stages.clone();
         summary.set_mobility(&Mobility::measure(&self.world, self.r_i, link_gap(&self.world)));

@@ -16,7 +16,7 @@ use std::time::Duration;
 
 /// Samples a subscriber can hold before the publisher has to wait.
 pub const BUFFER: usize = 8;
-/// Interval of a solver's heartbeat while it computes (docs/protocol.md, "Liveness").
+/// Interval of a solver's heartbeat (docs/protocol.md, "Liveness").
 pub const HEARTBEAT: Duration = Duration::from_millis(200);
 /// Event id of a heartbeat; a message's wake-up uses the sender's role as its id.
 pub const HEARTBEAT_EVENT: usize = 16;
@@ -308,7 +308,8 @@ fn send_slice<H: std::fmt::Debug + ZeroCopySend + Copy + Default, T: std::fmt::D
     Ok(())
 }
 
-/// A thread that wakes the coupler every [`HEARTBEAT`] while the solver computes, so that a
+/// A thread that wakes the coupler every [`HEARTBEAT`] for the whole session (computing or
+/// waiting), so that a
 /// frozen or killed process is told from a slow step (docs/protocol.md, "Liveness"). It has its
 /// own node: iceoryx2 ports stay on the thread that made them.
 pub struct Heartbeat {

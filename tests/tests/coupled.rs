@@ -164,3 +164,28 @@ fn a_dry_scene_starts_no_fluid_process() {
     assert_eq!(summary["immersed"], false);
     assert!(summary["R_star"].as_f64().is_some());
 }
+
+#[test]
+fn an_immersed_column_collapses_stably_and_is_compared_with_its_dry_run() {
+    // examples/coupled_reference.toml: a 5 cm column at A = 1 under water. Stable: the run ends
+    // at rest before its 2 s limit (an unstable coupling ejects grains out of the fluid mesh or
+    // never settles), every fluid step converged, no granular sub-step left unconverged; the
+    // summary carries the dry run of the same grains and the ratio of the two mobilities. (The
+    // study reports lower mobility under water; this single small column is no sweep, so the
+    // ratio is reported, not asserted.)
+    let dir = TempDir::new("coupled-column");
+    let out = dir.join("out");
+    let scene = examples().join("coupled_reference.toml");
+    let run = run_command(&binary("coupler"), [Path::new("run"), &scene, Path::new("--out"), &out, Path::new("--quiet"), Path::new("--compare-dry")], None);
+    run.assert_success().assert_no_panic();
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["status"], "rest", "{summary}");
+    assert!(summary["simulated_time"].as_f64().unwrap() < 2.0);
+    assert_eq!(summary["fluid"]["unconverged_steps"], 0);
+    assert_eq!(summary["coupling"]["unconverged_substeps"], 0);
+    let (wet, dry) = (summary["R_star"].as_f64().unwrap(), summary["dry"]["R_star"].as_f64().unwrap());
+    assert!(wet > 0.0 && dry > 0.0);
+    assert!((summary["dry"]["ratio"].as_f64().unwrap() - wet / dry).abs() < 1e-12);
+    assert!(run.stdout.contains("immersed / dry"), "{}", run.stdout);
+    eprintln!("R* immersed {wet:.3}, dry {dry:.3}");
+}

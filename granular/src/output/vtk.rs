@@ -56,6 +56,11 @@ impl VtkSeries {
         self.times.len()
     }
 
+    /// Time of the last frame written.
+    pub fn last_time(&self) -> Option<f64> {
+        self.times.last().copied()
+    }
+
     /// Writes `walls.vtp`: one line per active segment, with its index as cell data "segment".
     /// Call again to refresh it after walls move or a gate is removed.
     pub fn write_walls(&self, world: &World) -> Result<(), VtkError> {
