@@ -1,0 +1,112 @@
+//! Coupled-step benchmark (`harness = false`): the time of one coupled step split into fluid,
+//! porosity and forces, and grains, with the solvers linked in one process (same step order,
+//! `coupler::inprocess`), against the same scene run as three processes (`coupler run`), whose
+//! difference is the cost of co-simulation (transport, recording, waking). The figures go to a
+//! JSON report.
+//!
+//!     cargo build --release --workspace --bins && cargo bench -p coupler --bench coupled
+//!     cargo bench -p coupler --bench coupled -- report.json      # another report path
+//!
+//! Scene: the study's grains (d = 2.15 mm, 3- and 4-disk rods) in a column of R_i = 7 cm at
+//! A = 1 (≈ 1,000 disks) under water, on a 52 × 18 rectangle of 1,872 triangles (the size of the
+//! reference figure of issue 4), Δt = 1e-3 s with the predictor–corrector, timed over the first
+//! `STEPS` coupled steps after the preparation.
+
+use coupler::inprocess::run_in_process;
+use coupler::scene::CoupledScene;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const STEPS: usize = 200;
+
+fn scene_text(max_time: f64) -> String {
+    format!(
+        r#"name = "bench_coupled"
+[coupling]
+dt = 1e-3
+output_interval = 0.0
+[grains.materials]
+grain_density = 1840.0
+grain_grain_friction = 0.9
+grain_wall_friction = 0.3
+[grains.box]
+width = 0.26
+height = 0.09
+[grains.column]
+width = 0.07
+aspect_ratio = 1.0
+disk_diameter = 2.15e-3
+polydispersity = 0.1
+grains = [{{ disks = 3, fraction = 0.79 }}, {{ disks = 4, fraction = 0.21 }}]
+seed = 1
+[grains.time]
+max_time = {max_time}
+min_time = {max_time}
+[flow]
+default_boundary = "slip"
+[flow.fluid]
+density = 1000.0
+viscosity = 1e-3
+[flow.mesh]
+rectangle = {{ width = 0.26, height = 0.09, nx = 52, ny = 18 }}
+[[flow.boundary]]
+name = "Top"
+type = "open"
+pressure = 0.0
+"#
+    )
+}
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn main() {
+    let report = std::env::args().skip(1).find(|a| !a.starts_with("--")).map(PathBuf::from).unwrap_or_else(|| workspace().join("target/bench/coupled.json"));
+    let report = if report.is_relative() { workspace().join(report) } else { report };
+    let scratch = std::env::temp_dir().join(format!("grainflow-bench-coupled-{}", std::process::id()));
+    let max_time = STEPS as f64 * 1e-3;
+    let text = scene_text(max_time);
+    let scene = CoupledScene::from_text(&text, "bench_coupled").expect("the bench scene is valid");
+
+    eprintln!("in one process: {STEPS} coupled steps");
+    let (outcome, coupled) = run_in_process(&scene, &scratch.join("inprocess"), |_| {}).expect("in-process run");
+    let s = coupled.stages;
+    let steps = outcome.steps as f64;
+    let in_process_ms = 1e3 * (s.fluid + s.coupling + s.grains) / steps;
+    let fluid = coupled.fluid.as_ref().expect("immersed");
+    let (disks, triangles) = (coupled.disks.len(), fluid.fluid.mesh.triangles.len());
+
+    eprintln!("three processes: the same {STEPS} steps");
+    let file = scratch.join("bench_coupled.toml");
+    std::fs::create_dir_all(&scratch).unwrap();
+    std::fs::write(&file, &text).unwrap();
+    let bin = workspace().join("target/release/coupler");
+    let status = Command::new(&bin).args(["run", file.to_str().unwrap(), "--out", scratch.join("processes").to_str().unwrap(), "--quiet"]).status().expect("run the coupler binary (build it with cargo build --release --workspace --bins)");
+    assert!(status.success(), "the three-process run failed");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(scratch.join("processes/summary.json")).unwrap()).unwrap();
+    let three_ms = summary["wall_seconds"]["mean_step_ms"].as_f64().unwrap();
+    let steps3 = summary["steps"].as_u64().unwrap();
+
+    let figures = json!({
+        "scene": { "disks": disks, "triangles": triangles, "dt": 1e-3, "predictor_corrector": true, "steps": outcome.steps },
+        "in_process_ms_per_step": {
+            "total": in_process_ms,
+            "fluid": 1e3 * s.fluid / steps,
+            "porosity_and_forces": 1e3 * s.coupling / steps,
+            "grains": 1e3 * s.grains / steps,
+        },
+        "three_processes_ms_per_step": three_ms,
+        "three_process_steps": steps3,
+        "co_simulation_overhead": (three_ms - in_process_ms) / in_process_ms,
+        "transport_ms_per_step": three_ms - in_process_ms,
+    });
+    eprintln!("{}", serde_json::to_string_pretty(&figures).unwrap());
+    if let Some(dir) = report.parent() {
+        std::fs::create_dir_all(dir).unwrap();
+    }
+    std::fs::write(&report, serde_json::to_string_pretty(&figures).unwrap()).unwrap();
+    eprintln!("report written to {}", report.display());
+    let _ = std::fs::remove_dir_all(&scratch);
+}
