@@ -32,7 +32,7 @@ grain_grain_friction = 0.9
 grain_wall_friction = 0.3
 [grains.box]
 width = 0.26
-height = 0.09
+height = 0.18
 [grains.column]
 width = 0.07
 aspect_ratio = 1.0
@@ -49,7 +49,7 @@ default_boundary = "slip"
 density = 1000.0
 viscosity = 1e-3
 [flow.mesh]
-rectangle = {{ width = 0.26, height = 0.09, nx = 52, ny = 18 }}
+rectangle = {{ width = 0.26, height = 0.18, nx = 52, ny = 18 }}
 [[flow.boundary]]
 name = "Top"
 type = "open"
