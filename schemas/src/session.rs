@@ -123,6 +123,12 @@ impl Session {
     }
 }
 
+/// A number of seconds from a command line (`--startup-timeout 60`): finite and ≥ 0.
+pub fn parse_seconds(text: &str) -> Result<Duration, String> {
+    let seconds: f64 = text.parse().map_err(|e| format!("`{text}`: {e}"))?;
+    Duration::try_from_secs_f64(seconds).map_err(|_| format!("expected a finite number of seconds ≥ 0, got {text}"))
+}
+
 /// Whether process `pid` runs: `/proc/<pid>/stat` exists and its state is not zombie (Z),
 /// dead (X) or stopped (T, t: a stopped process answers nothing). Linux.
 pub fn alive(pid: u32) -> bool {

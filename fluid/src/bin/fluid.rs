@@ -47,8 +47,8 @@ enum Command {
         #[arg(long)]
         vtk_root: Option<PathBuf>,
         /// Seconds to wait for the coupler's START after READY.
-        #[arg(long, default_value_t = 60.0)]
-        startup_timeout: f64,
+        #[arg(long, default_value = "60", value_parser = schemas::session::parse_seconds)]
+        startup_timeout: std::time::Duration,
     },
 }
 
@@ -65,10 +65,6 @@ fn main() -> ExitCode {
     let (scene, out, quiet) = match cli.command {
         Command::Run { scene, out, quiet } => (scene, out, quiet),
         Command::Couple { run, scene, coupling, out, vtk_root, startup_timeout } => {
-            let Ok(startup_timeout) = std::time::Duration::try_from_secs_f64(startup_timeout) else {
-                eprintln!("fluid: error: --startup-timeout: expected a non-negative number of seconds, got {startup_timeout}");
-                return ExitCode::FAILURE;
-            };
             let vtk_root = vtk_root.unwrap_or_else(|| out.clone());
             return match couple(&CoupleOptions { run, scene, coupling, out, vtk_root, startup_timeout }) {
                 Ok(()) => ExitCode::SUCCESS,

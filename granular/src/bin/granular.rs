@@ -47,8 +47,8 @@ enum Command {
         #[arg(long, default_value_t = 1.0)]
         volume_scale: f64,
         /// Seconds to wait for the coupler's START after READY.
-        #[arg(long, default_value_t = 60.0)]
-        startup_timeout: f64,
+        #[arg(long, default_value = "60", value_parser = schemas::session::parse_seconds)]
+        startup_timeout: std::time::Duration,
     },
 }
 
@@ -57,10 +57,6 @@ fn main() -> ExitCode {
         Command::Run { scene, out, quiet } => (scene, out, quiet),
         Command::Couple { run, scene, out, vtk_root, volume_scale, startup_timeout } => {
             let vtk_root = vtk_root.unwrap_or_else(|| out.clone());
-            let Ok(startup_timeout) = std::time::Duration::try_from_secs_f64(startup_timeout) else {
-                eprintln!("granular: error: --startup-timeout: expected a non-negative number of seconds, got {startup_timeout}");
-                return ExitCode::FAILURE;
-            };
             let options = CoupleOptions { run, scene, out, vtk_root, volume_scale, startup_timeout };
             return match couple(&options) {
                 Ok(()) => ExitCode::SUCCESS,
