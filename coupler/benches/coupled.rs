@@ -40,6 +40,8 @@ disk_diameter = 2.15e-3
 polydispersity = 0.1
 grains = [{{ disks = 3, fraction = 0.79 }}, {{ disks = 4, fraction = 0.21 }}]
 seed = 1
+[grains.column.preparation]
+loose_fraction = 0.35
 [grains.time]
 max_time = {max_time}
 min_time = {max_time}

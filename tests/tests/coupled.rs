@@ -60,6 +60,14 @@ fn three_processes_give_the_in_process_states_bit_for_bit() {
     for file in ["vtk/particles.pvd", "vtk/fluid.pvd", "granular/summary.json", "fluid/summary.json", "scene.toml"] {
         assert!(dir.join("out").join(file).is_file(), "missing {file}");
     }
+    // Both series are written at the same steps and label them with the same times, bit for bit.
+    let times = |pvd: &str| -> Vec<String> {
+        let text = std::fs::read_to_string(dir.join("out/vtk").join(pvd)).unwrap();
+        text.split("timestep=\"").skip(1).map(|t| t.split('"').next().unwrap().to_string()).collect()
+    };
+    let (particles, fluid) = (times("particles.pvd"), times("fluid.pvd"));
+    assert!(particles.len() >= 10, "{particles:?}");
+    assert_eq!(particles, fluid);
 }
 
 /// The pids of `parent`'s children.

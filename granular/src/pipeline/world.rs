@@ -111,9 +111,13 @@ impl World {
         let v_max = self.max_point_speed() + self.gravity.norm() * dt;
         let n = ((v_max * dt / step_limit).ceil() as u32).max(self.settings.min_substeps).max(1);
         let h = dt / n as f64;
+        let end = self.time + dt;
         for _ in 0..n {
             self.substep(h, 0);
         }
+        // The step ends at exactly t + Δt, not at the sum of its sub-steps (which rounds
+        // differently): a coupled fluid that adds the same Δt stays at the same time, bit for bit.
+        self.time = end;
         n
     }
 
