@@ -80,14 +80,29 @@ fn command_name(pid: u32) -> String {
     std::fs::read_to_string(format!("/proc/{pid}/comm")).unwrap_or_default().trim().to_string()
 }
 
-/// Kills the `victim` solver of a running settling disk with SIGKILL and checks the coupler's
-/// answer: a non-zero exit within one second naming the solver, no process left, no node of
-/// the run left in shared memory, and a log that opens with the steps before the fault.
-fn kill_and_check(victim: &str) {
+/// What a test does to a running coupled run.
+enum Fault {
+    /// SIGKILL to the named solver.
+    Kill(&'static str),
+    /// SIGINT to the coupler's process group, as Ctrl-C in a terminal does.
+    Interrupt,
+}
+
+/// Applies `fault` to a running settling disk and checks the coupler's answer: a non-zero exit
+/// within one second saying what happened, no process left, no node of the run left in shared
+/// memory, and a log that opens with the steps before the fault.
+fn fault_and_check(fault: Fault) {
+    let victim = match fault {
+        Fault::Kill(name) => name,
+        Fault::Interrupt => "interrupt",
+    };
     let dir = TempDir::new(&format!("coupled-kill-{victim}"));
     let scene = settling_scene(&dir, 20.0);
     let out = dir.join("out");
-    let mut coupler = Command::new(binary("coupler")).args([Path::new("run"), &scene, Path::new("--out"), &out, Path::new("--quiet")]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut coupler = Command::new(binary("coupler"));
+    coupler.args([Path::new("run"), &scene, Path::new("--out"), &out, Path::new("--quiet")]).stdout(Stdio::piped()).stderr(Stdio::piped());
+    std::os::unix::process::CommandExt::process_group(&mut coupler, 0);
+    let mut coupler = coupler.spawn().unwrap();
     let pid = coupler.id();
     // Wait until both solvers run and steps have been recorded.
     let deadline = Instant::now() + Duration::from_secs(30);
@@ -99,9 +114,11 @@ fn kill_and_check(victim: &str) {
         assert!(Instant::now() < deadline, "the run did not start");
         std::thread::sleep(Duration::from_millis(20));
     };
-    let target = *solvers.iter().find(|&&p| command_name(p) == victim).expect("the victim runs");
     let killed = Instant::now();
-    unsafe_kill(target);
+    match fault {
+        Fault::Kill(name) => signal("-KILL", &solvers.iter().find(|&&p| command_name(p) == name).expect("the victim runs").to_string()),
+        Fault::Interrupt => signal("-INT", &format!("-{pid}")),
+    }
     let status = loop {
         if let Some(status) = coupler.try_wait().unwrap() {
             break status;
@@ -114,7 +131,11 @@ fn kill_and_check(victim: &str) {
     std::io::Read::read_to_string(coupler.stderr.as_mut().unwrap(), &mut stderr).unwrap();
     assert!(!status.success() && status.code().is_some(), "{status}: {stderr}");
     assert!(reaction < Duration::from_secs(1), "the coupler took {reaction:?} to stop: {stderr}");
-    assert!(stderr.contains(&format!("the {victim} solver")) && stderr.contains("at step"), "{stderr}");
+    let said = match fault {
+        Fault::Kill(name) => format!("the {name} solver"),
+        Fault::Interrupt => "interrupted".to_string(),
+    };
+    assert!(stderr.contains(&said) && stderr.contains("at step"), "{stderr}");
     for p in solvers {
         assert!(!alive(p), "solver {p} still runs");
     }
@@ -124,22 +145,28 @@ fn kill_and_check(victim: &str) {
     assert!(nodes_of_run(&log.metadata().run).is_empty(), "nodes left: {:?}", nodes_of_run(&log.metadata().run));
     let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
     assert!(summary.contains("failed"), "{summary}");
-    eprintln!("killed {victim}: coupler stopped after {reaction:?}, {steps} states in the log");
+    eprintln!("{victim}: coupler stopped after {reaction:?}, {steps} states in the log");
 }
 
-fn unsafe_kill(pid: u32) {
-    let status = Command::new("kill").args(["-KILL", &pid.to_string()]).status().unwrap();
+/// `kill SIGNAL TARGET` (a pid, or -pgid for a process group).
+fn signal(signal: &str, target: &str) {
+    let status = Command::new("kill").args([signal, "--", target]).status().unwrap();
     assert!(status.success());
 }
 
 #[test]
 fn a_killed_granular_solver_is_detected_within_a_second() {
-    kill_and_check("granular");
+    fault_and_check(Fault::Kill("granular"));
 }
 
 #[test]
 fn a_killed_fluid_solver_is_detected_within_a_second() {
-    kill_and_check("fluid");
+    fault_and_check(Fault::Kill("fluid"));
+}
+
+#[test]
+fn ctrl_c_stops_all_three_processes_cleanly() {
+    fault_and_check(Fault::Interrupt);
 }
 
 #[test]
