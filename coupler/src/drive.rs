@@ -125,7 +125,7 @@ pub fn drive(scene: &CoupledScene, options: &DriveOptions) -> Result<Outcome, Co
 }
 
 /// The solvers' command lines, after writing their scene files under `out`.
-fn write_inputs(scene: &CoupledScene, out: &Path, run: &str) -> Result<Vec<(Role, PathBuf, Vec<String>)>, CoupleError> {
+pub(crate) fn write_inputs(scene: &CoupledScene, out: &Path, run: &str) -> Result<Vec<(Role, PathBuf, Vec<String>)>, CoupleError> {
     let write = |path: PathBuf, text: &str| -> Result<PathBuf, CoupleError> {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|source| CoupleError::Io { path: dir.to_path_buf(), source })?;

@@ -8,3 +8,4 @@ pub mod process;
 pub mod progress;
 pub mod summary;
 pub mod inprocess;
+pub mod replay;

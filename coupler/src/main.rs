@@ -3,9 +3,15 @@
 //! granular solver only), couples them over iceoryx2 and records every exchange to
 //! `DIR/exchange.mcap` (DESIGN.md §5, docs/protocol.md). Without SCENE it runs the built-in
 //! default scene, an immersed column collapse.
+//!
+//! `coupler replay LOG --solver granular|fluid [--check] [--out DIR]`: re-runs one solver alone
+//! against a log's recorded messages and, with `--check`, compares every message it publishes
+//! with the recorded one, bit for bit (`coupler::replay`). Exit code 1 on an error, 3 on a
+//! mismatch.
 
 use clap::{Parser, Subcommand};
 use coupler::drive::{drive, CoupleError, DriveOptions, Outcome};
+use coupler::replay::{replay, ReplayOptions, ReplayReport};
 use coupler::scene::CoupledScene;
 use coupler::summary::{CoupledSummary, DryComparison};
 use std::path::{Path, PathBuf};
@@ -40,10 +46,41 @@ enum Command {
         #[arg(long)]
         compare_dry: bool,
     },
+    /// Re-run one solver alone, fed with the recorded messages of a log (the coupler's and the
+    /// other solver's); with --check, compare each message it publishes with the recorded one,
+    /// bit for bit. Exit code 1 on an error, 3 on a mismatch (the first one is named).
+    Replay {
+        /// The log of a run (`<out>/exchange.mcap`); it holds the scene and protocol version.
+        log: PathBuf,
+        /// The solver to run.
+        #[arg(long, value_enum)]
+        solver: ReplaySolver,
+        /// Compare every published message with the log (refuses a truncated log).
+        #[arg(long)]
+        check: bool,
+        /// Folder of the solver's inputs and outputs (default: out/replay-<scene name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ReplaySolver {
+    Granular,
+    Fluid,
 }
 
 fn main() -> ExitCode {
-    let Command::Run { scene, out, quiet, wait_for_solvers, compare_dry } = Cli::parse().command;
+    let (scene, out, quiet, wait_for_solvers, compare_dry) = match Cli::parse().command {
+        Command::Run { scene, out, quiet, wait_for_solvers, compare_dry } => (scene, out, quiet, wait_for_solvers, compare_dry),
+        Command::Replay { log, solver, check, out } => {
+            let solver = match solver {
+                ReplaySolver::Granular => schemas::protocol::Role::Granular,
+                ReplaySolver::Fluid => schemas::protocol::Role::Fluid,
+            };
+            return replay_main(&ReplayOptions { log, solver, check, out });
+        }
+    };
     let loaded = match &scene {
         Some(path) => CoupledScene::load(path),
         None => CoupledScene::from_text(DEFAULT_SCENE, "default"),
@@ -87,6 +124,43 @@ fn run(scene: &CoupledScene, options: &DriveOptions, compare_dry: bool) -> Resul
     summary.print();
     println!("  outputs in {}", options.out.display());
     Ok(())
+}
+
+/// `coupler replay`: the report on stdout, or the error on stderr.
+fn replay_main(options: &ReplayOptions) -> ExitCode {
+    let what = if options.check { "checking" } else { "replaying" };
+    eprintln!("{what} the {} solver against {}", options.solver.name(), options.log.display());
+    match replay(options) {
+        Ok(report) => {
+            print_replay(&report);
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(if e.is_mismatch() { 3 } else { 1 })
+        }
+    }
+}
+
+fn print_replay(r: &ReplayReport) {
+    let total: usize = r.published.values().sum();
+    let per_topic = r.published.iter().map(|(t, n)| format!("{n} {t}")).collect::<Vec<_>>().join(", ");
+    println!("replayed the {} solver of run {} (scene `{}`) from {} as run {}", r.solver.name(), r.recorded_run, r.name, r.log.display(), r.run);
+    println!("  {} steps; {} messages sent to it; {total} published by it ({per_topic})", r.steps, r.sent);
+    if r.truncated {
+        println!("  the log is truncated (no footer): its {} complete steps were replayed, then FINISH", r.steps);
+    }
+    if r.aborted {
+        println!("  the recorded run failed (it ends with ABORT): replayed up to its ABORT");
+    }
+    match r.matched {
+        Some(n) => println!("  check: {n} of {total} messages matched the log bit for bit (statuses: kind, role, step and counts)"),
+        None => println!("  not checked (--check compares every message with the log)"),
+    }
+    if let Some(exit) = &r.exit {
+        println!("  the solver ended: {exit}");
+    }
+    println!("  outputs in {}", r.out.display());
 }
 
 /// The scene's grains collapsing dry, in `out/dry`.

@@ -41,6 +41,36 @@
 //! leaves a file any MCAP reader opens, with every step recorded before the fault. A killed process
 //! leaves the file without its footer: [`Log::open`] then reads the complete records and reports
 //! [`Log::truncated`].
+//!
+//! # Reading a log
+//!
+//! [`Log`] is the library API for users' own analysis (and for `coupler replay`): it opens a
+//! file, checks it whole (records, chunk CRCs, summary, metadata, protocol version: every error
+//! names the file), and iterates the typed messages in file order, each with its raw payload for
+//! bit-for-bit comparisons. The scene the run used is in its metadata.
+//!
+//! ```no_run
+//! use schemas::protocol::PHASE_FINAL;
+//! use schemas::record::{Log, Message, Topic};
+//!
+//! # fn main() -> Result<(), schemas::record::RecordError> {
+//! let log = Log::open(std::path::Path::new("out/default/exchange.mcap"))?;
+//! let meta = log.metadata(); // scene_toml, run, protocol_version, extra ("name")
+//! println!("run {} of protocol {} (truncated: {})", meta.run, meta.protocol_version, log.truncated());
+//! for logged in log.messages() {
+//!     let logged = logged?; // topic, sequence, log_time, publish_time, message, payload
+//!     match &logged.message {
+//!         Message::Particles(header, disks) if header.phase == PHASE_FINAL => {
+//!             let lowest = disks.iter().map(|d| d.position[1]).fold(f64::INFINITY, f64::min);
+//!             println!("t = {} s: {} disks, lowest centre at {lowest} m", header.time, disks.len());
+//!         }
+//!         Message::Forces(header, forces) => println!("step {}: {} forces", header.step, forces.len()),
+//!         _ => assert!(Topic::ALL.contains(&logged.topic)),
+//!     }
+//! }
+//! # Ok(())
+//! # }
+//! ```
 
 use crate::protocol::{bytes_of, from_bytes, Command, DiskForce, DiskState, ForcesHeader, ParticlesHeader, Pod, PorosityHeader, Status, PROTOCOL_VERSION};
 use iceoryx2::prelude::ZeroCopySend;
