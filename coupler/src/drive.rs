@@ -337,12 +337,18 @@ impl Driver<'_> {
     /// Records everything that has arrived, checks it, and queues what the loop waits for.
     fn pump(&mut self) -> Result<(), CoupleError> {
         let t = now_ns();
+        // A FAILED status is reported only after the messages drained with it have been checked:
+        // a solver that fails on its peer's broken message (whose FAILED may be drained first)
+        // must not hide the peer's protocol error, the cause.
+        let mut failed = None;
         while let Some(s) = self.link.receive_status()? {
             self.record(|r| r.record_status(&s, t))?;
             if let Some(role) = Role::from_u32(s.role) {
                 self.heard(role);
                 match s.kind {
-                    STATUS_FAILED => return Err(CoupleError::Failed { role: role.name(), step: s.step, message: s.text() }),
+                    STATUS_FAILED => {
+                        failed.get_or_insert(CoupleError::Failed { role: role.name(), step: s.step, message: s.text() });
+                    }
                     STATUS_DONE => self.solvers.iter_mut().filter(|x| x.role == role).for_each(|x| x.finished = true),
                     _ => {}
                 }
@@ -350,6 +356,7 @@ impl Driver<'_> {
             self.queue.push(Incoming::Status(s));
         }
         while let Some(p) = self.link.receive_particles()? {
+            self.check_length("granular", "particles", p.header.count, p.items.len(), self.disk_count)?;
             self.record(|r| r.record_particles(&p.header, &p.items, t))?;
             self.heard(Role::Granular);
             self.check_count("granular", "particles", p.header.count, p.items.len(), self.disk_count)?;
@@ -358,6 +365,7 @@ impl Driver<'_> {
             }
         }
         while let Some(f) = self.link.receive_forces()? {
+            self.check_length("fluid", "forces", f.header.count, f.items.len(), self.disk_count)?;
             self.record(|r| r.record_forces(&f.header, &f.items, t))?;
             self.heard(Role::Fluid);
             self.check_count("fluid", "forces", f.header.count, f.items.len(), self.disk_count)?;
@@ -372,11 +380,12 @@ impl Driver<'_> {
             }
         }
         while let Some(p) = self.link.receive_porosity()? {
+            self.check_length("fluid", "porosity", p.header.count, p.items.len(), self.node_count)?;
             self.record(|r| r.record_porosity(&p.header, &p.items, t))?;
             self.heard(Role::Fluid);
             self.check_count("fluid", "porosity", p.header.count, p.items.len(), self.node_count)?;
         }
-        Ok(())
+        failed.map_or(Ok(()), Err)
     }
 
     fn record(&mut self, f: impl FnOnce(&mut Recorder) -> Result<(), RecordError>) -> Result<(), CoupleError> {
@@ -384,6 +393,15 @@ impl Driver<'_> {
             Some(r) => Ok(f(r)?),
             None => Ok(()),
         }
+    }
+
+    /// A slice message whose header count is not its length cannot be recorded (a logged payload
+    /// is the header and `count` elements): refused before recording, with `check_count`'s error.
+    fn check_length(&self, role: &'static str, what: &str, header: u32, items: usize, expected: u32) -> Result<(), CoupleError> {
+        if header as usize != items {
+            return self.check_count(role, what, header, items, expected);
+        }
+        Ok(())
     }
 
     /// A slice message's header count, its length and the run's count must agree.
