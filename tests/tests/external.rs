@@ -7,6 +7,7 @@
 //! Needs `python3` with `iceoryx2==0.10.0` and numpy: the tests fail (they never skip) without
 //! them. Install them with `python3 -m pip install iceoryx2==0.10.0 numpy`.
 
+use fluid::coupling::drag::{DragExponent, DragLaw};
 use integration::{binary, replace_once, run_command, RunOutput, TempDir};
 use schemas::protocol::{Command, Role, Status, COMMAND_ABORT, COMMAND_START, COMMAND_STEP, PHASE_FINAL, STATUS_READY};
 use schemas::record::{Log, Message};
@@ -57,31 +58,20 @@ fn scene_with(dir: &TempDir, args: &[&str], edits: &[(&str, &str)]) -> PathBuf {
     dir.write("scene.toml", &text)
 }
 
-/// The drag coefficient γ(Δu) of the Di Felice law (docs/protocol.md §7) at porosity φ.
-fn gamma(rho: f64, eta: f64, d: f64, phi: f64, slip: f64) -> f64 {
-    let phi_re = phi * rho * slip * d / eta;
-    let beta = if phi_re > 0.0 { 1.7 - 0.65 * (-0.5 * (1.5 - phi_re.log10()).powi(2)).exp() } else { 1.7 };
-    let s = (phi * rho * d / eta).sqrt();
-    0.5 * rho * d * (0.63 * slip.sqrt() + 4.8 / s).powi(2) * phi.powf(-beta)
+/// The Di Felice law of the workspace's fluid (docs/protocol.md §7), which the Python solver
+/// reimplements.
+fn law(rho: f64, eta: f64) -> DragLaw {
+    DragLaw { rho, eta, exponent: DragExponent::DiFelice }
 }
 
-/// The root of γ(u) u = `weight` (bisection to 1e-14 relative; γ(u) u grows without bound).
+/// γ(Δu) at porosity φ and diameter d.
+fn gamma(rho: f64, eta: f64, d: f64, phi: f64, slip: f64) -> f64 {
+    law(rho, eta).gamma(slip, phi, d)
+}
+
+/// The root of γ(u) u = `weight` (the law's bisection, to 1e-12 relative).
 fn terminal_slip(rho: f64, eta: f64, d: f64, phi: f64, weight: f64) -> f64 {
-    let force = |u: f64| gamma(rho, eta, d, phi, u) * u;
-    let mut hi = 1e-3;
-    while force(hi) < weight {
-        hi *= 2.0;
-    }
-    let mut lo = 0.0;
-    while hi - lo > 1e-14 * hi {
-        let mid = 0.5 * (lo + hi);
-        if force(mid) < weight {
-            lo = mid
-        } else {
-            hi = mid
-        }
-    }
-    0.5 * (lo + hi)
+    law(rho, eta).terminal_slip(weight, phi, d)
 }
 
 /// What the solver read: ρ_f, η and gravity from the fluid scene the coupler wrote.
