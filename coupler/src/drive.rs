@@ -101,7 +101,11 @@ pub fn drive(scene: &CoupledScene, options: &DriveOptions) -> Result<Outcome, Co
     let link = Link::open(&run, Role::Coupler)?;
     let mut metadata = RunMetadata::new(scene.resolved_toml(), run.clone());
     metadata.extra.insert("name".into(), scene.name.clone());
-    let recorder = Recorder::create(&out.join("exchange.mcap"), &metadata)?;
+    let mut recorder = Recorder::create(&out.join("exchange.mcap"), &metadata)?;
+    for (key, path) in scene.input_files() {
+        let data = std::fs::read(&path).map_err(|source| CoupleError::Io { path: path.clone(), source })?;
+        recorder.attach(key, &data)?;
+    }
     let mut driver = Driver { scene, link, recorder: Some(recorder), solvers: Vec::new(), queue: Vec::new(), step: 0, disk_count: 0, node_count: 0, handshake_done: false };
     let started = Instant::now();
     let result = driver.launch(commands, options.by_hand).and_then(|()| driver.lead(options.quiet));

@@ -5,8 +5,8 @@
 //! # What it needs
 //!
 //! Only the log: its metadata holds the resolved scene and the protocol version
-//! ([`schemas::record::RunMetadata`]). The scene's own input files are referenced by absolute
-//! path (a packing file, a mesh file) and must still be there. [`Log::open`] refuses a log of
+//! ([`schemas::record::RunMetadata`]), and its attachments the scene's input files (a packing,
+//! a gmsh mesh), which the replay writes under `<out>/inputs/` and points the scene at. [`Log::open`] refuses a log of
 //! another protocol version, a corrupted record or chunk (both naming the file).
 //!
 //! The solver's input files are written as a normal run writes them
@@ -79,7 +79,7 @@ use schemas::protocol::*;
 use schemas::record::{Log, Logged, Message, RecordError, Topic};
 use schemas::transport::{remove_stale_nodes, Link, TransportError, HEARTBEAT_EVENT};
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// How long the solver may take to exit after the last recorded message (its DONE).
@@ -226,6 +226,25 @@ struct Plan {
 }
 
 /// The topic the tested solver reads from the other solver.
+/// Writes the input files stored in the log (a packing, a mesh) under `out/inputs/` and returns
+/// the scene text pointing at them, so that the log alone reruns the scene. A log without them
+/// keeps the recorded paths.
+fn restore_inputs(file: &Path, scene_toml: &str, attachments: &[(String, Vec<u8>)], out: &Path) -> Result<String, ReplayError> {
+    let dir = out.join("inputs");
+    let mut files = Vec::new();
+    for (key, data) in attachments {
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| CoupleError::Io { path, source }
+        };
+        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+        let path = std::path::absolute(dir.join(key)).map_err(io(&dir))?;
+        schemas::files::write_atomic(&path, data).map_err(io(&path))?;
+        files.push((key.clone(), path));
+    }
+    CoupledScene::with_input_files(scene_toml, &files).ok_or_else(|| ReplayError::Unusable { file: file.to_path_buf(), detail: "its attachments name input files its scene does not have".into() })
+}
+
 fn fed_topic(solver: Role) -> Topic {
     match solver {
         Role::Fluid => Topic::Particles,
@@ -340,7 +359,9 @@ pub fn replay(options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
         return Err(ReplayError::Truncated { file: file.clone() });
     }
     let metadata = log.metadata().clone();
-    let scene = CoupledScene::from_text(&metadata.scene_toml, &format!("{} (its `scene` metadata)", file.display()))?;
+    let out = options.out.clone().unwrap_or_else(|| PathBuf::from("out").join(format!("replay-{}", metadata.extra.get("name").map_or("run", String::as_str))));
+    let scene_toml = restore_inputs(file, &metadata.scene_toml, log.attachments(), &out)?;
+    let scene = CoupledScene::from_text(&scene_toml, &format!("{} (its `scene` metadata)", file.display()))?;
     if solver == Role::Fluid && !scene.is_immersed() {
         return Err(unusable(format!("scene `{}` is dry (no [flow]): the run had no fluid solver to replay", scene.name)));
     }
@@ -349,7 +370,6 @@ pub fn replay(options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
     let layouts: BTreeMap<Topic, TopicLayout> = Topic::ALL.into_iter().filter_map(|t| TopicLayout::of(&log, t).map(|l| (t, l))).collect();
     drop(log);
 
-    let out = options.out.clone().unwrap_or_else(|| PathBuf::from("out").join(format!("replay-{}", scene.name)));
     let run = run_id();
     let commands = write_inputs(&scene, &out, &run)?;
     let Some((_, program, args)) = commands.into_iter().find(|(r, _, _)| *r == solver) else {

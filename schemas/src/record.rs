@@ -457,6 +457,14 @@ impl Recorder {
         Ok(Self { writer, channels, path: path.to_owned(), payload: Vec::new() })
     }
 
+    /// Stores an input file of the run (a packing, a mesh) as an attachment named `name` (the
+    /// scene key that names it), so that the log alone can rerun the scene.
+    pub fn attach(&mut self, name: &str, data: &[u8]) -> Result<(), RecordError> {
+        let attachment = mcap::Attachment { log_time: 0, create_time: 0, name: name.to_owned(), media_type: "application/octet-stream".into(), data: data.into() };
+        self.writer.attach(&attachment).map_err(write_error(&self.path))?;
+        self.writer.flush().map_err(write_error(&self.path))
+    }
+
     pub fn record_command(&mut self, command: &Command, log_time: u64) -> Result<(), RecordError> {
         self.write(command, &[], log_time)
     }
@@ -604,6 +612,7 @@ pub struct Log {
     /// Offsets of the data section's chunks and loose messages, in file order.
     data_records: Vec<usize>,
     truncated: bool,
+    attachments: Vec<(String, Vec<u8>)>,
 }
 
 impl Log {
@@ -622,11 +631,16 @@ impl Log {
         }
         let metadata = scan.metadata.ok_or_else(|| RecordError::MissingMetadata { file: path.to_owned() })?;
         let metadata = RunMetadata::from_record(path, metadata)?;
-        Ok(Self { path: path.to_owned(), bytes, metadata, channels: scan.channels, data_records: scan.data_records, truncated: !complete })
+        Ok(Self { path: path.to_owned(), bytes, metadata, channels: scan.channels, data_records: scan.data_records, truncated: !complete, attachments: scan.attachments })
     }
 
     pub fn metadata(&self) -> &RunMetadata {
         &self.metadata
+    }
+
+    /// The run's input files ([`Recorder::attach`]): (scene key, bytes), in file order.
+    pub fn attachments(&self) -> &[(String, Vec<u8>)] {
+        &self.attachments
     }
 
     /// The file has no footer: it holds the messages of its complete chunks only.
@@ -712,6 +726,7 @@ struct Scan {
     channels: HashMap<u16, LoggedChannel>,
     data_records: Vec<usize>,
     messages: u64,
+    attachments: Vec<(String, Vec<u8>)>,
 }
 
 impl Scan {
@@ -756,6 +771,7 @@ impl Scan {
                 self.messages += 1;
             }
             Record::Metadata(m) if m.name == METADATA_NAME => self.metadata = Some(m.metadata),
+            Record::Attachment { header, data, .. } => self.attachments.push((header.name, data.into_owned())),
             _ => {}
         }
         Ok(())

@@ -60,6 +60,9 @@ fn assert_refused(run: &RunOutput, needles: &[&str]) {
 fn rewrite(from: &Path, to: &Path, mut alter: impl FnMut(&mut Message)) {
     let log = Log::open(from).unwrap();
     let mut recorder = Recorder::create(to, log.metadata()).unwrap();
+    for (name, data) in log.attachments() {
+        recorder.attach(name, data).unwrap();
+    }
     for logged in log.messages() {
         let logged = logged.unwrap();
         let mut message = logged.message;
@@ -137,6 +140,11 @@ fn an_immersed_run_replays_each_solver_bit_for_bit_and_altered_forces_are_named(
     let dir = TempDir::new("replay-immersed");
     let log = record(&settling_scene(&dir, 0.05), &dir.join("run"));
 
+    // The log is self-contained: the scene's packing file is stored in it, so the replays
+    // run with the original file gone.
+    let packing = Log::open(&log).unwrap().attachments().iter().find(|(key, _)| key == "grains.packing.file").map(|(_, data)| data.clone());
+    assert_eq!(packing.as_deref(), Some(std::fs::read(dir.join("settling_disk_packing.json")).unwrap().as_slice()));
+    std::fs::remove_file(dir.join("settling_disk_packing.json")).unwrap();
     let granular = assert_all_matched(&replay(&log, "granular", true, &dir.join("granular")));
     let fluid_run = replay(&log, "fluid", true, &dir.join("fluid"));
     let fluid = assert_all_matched(&fluid_run);

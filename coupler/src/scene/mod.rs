@@ -94,6 +94,36 @@ impl CoupledScene {
         self.flow.as_ref().map(fluid::scene::LoadedScene::resolved_toml)
     }
 
+    /// The input files the scene names (scene key, absolute path): the grains' packing and the
+    /// fluid's gmsh mesh, when it has them. A run stores them in its log.
+    pub fn input_files(&self) -> Vec<(&'static str, PathBuf)> {
+        let mut files = Vec::new();
+        if let Some(packing) = &self.grains.scene.packing {
+            files.push(("grains.packing.file", absolute(self.grains.resolve(&packing.file))));
+        }
+        if let Some(mesh) = self.flow.as_ref().and_then(|f| f.scene.mesh.file.as_ref().map(|m| f.resolve(m))) {
+            files.push(("flow.mesh.file", absolute(mesh)));
+        }
+        files
+    }
+
+    /// The scene text `text` with the input files of `files` (scene key as in
+    /// [`CoupledScene::input_files`], new path) in place of the recorded ones; `None` if `text` is
+    /// not TOML or names no such key.
+    pub fn with_input_files(text: &str, files: &[(String, PathBuf)]) -> Option<String> {
+        let mut table: toml::Table = text.parse().ok()?;
+        for (key, path) in files {
+            let mut keys: Vec<&str> = key.split('.').collect();
+            let last = keys.pop()?;
+            let mut node = &mut table;
+            for k in keys {
+                node = node.get_mut(k)?.as_table_mut()?;
+            }
+            *node.get_mut(last)? = toml::Value::String(path.display().to_string());
+        }
+        Some(toml::to_string(&table).expect("a TOML table serialises"))
+    }
+
     /// A plain granular scene, or a coupled one.
     fn parse(text: &str, label: &Path, source: Option<&Path>) -> Result<Self, CoupledSceneError> {
         let raw: toml::Table = parse_toml(text).map_err(|e| CoupledSceneError::parse(label, e))?;
