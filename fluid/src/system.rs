@@ -1,13 +1,21 @@
 //! The global linear system of a Newton step: a sparsity pattern fixed by the mesh, assembly of
-//! element residuals and Jacobians into it, and sparse LU (faer) reusing its symbolic
+//! element residuals and Jacobians into it, and a multifrontal block LU ([`BlockLu`], on faer's
+//! AMD ordering, symbolic Cholesky structure and dense kernels) reusing its symbolic
 //! factorisation for as long as the pattern lives.
 
 use crate::element::{ElementData, Physics, D, DOFS};
 use crate::mesh::Mesh;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::lu::partial_pivoting::factor::{lu_in_place, lu_in_place_scratch};
+use faer::linalg::matmul::matmul;
 use faer::linalg::solvers::Solve;
+use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_unit_lower_triangular_in_place};
+use faer::prelude::{Reborrow, ReborrowMut};
+use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholeskyRaw, SymmetricOrdering};
 use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
-use faer::MatMut;
+use faer::{Accum, MatMut, Par, Side};
 
 /// Unknown number of component `c` (0, 1: velocity; 2: pressure) of node `n`.
 #[inline]
@@ -32,7 +40,13 @@ pub struct System {
     diagonal: Vec<u32>,
     /// ∫ N_n dΩ per node (m²).
     pub lumped_area: Vec<f64>,
+    /// Built on the first solve and kept while the pattern lives: the block LU, and faer's
+    /// symbolic LU for the Jacobians the block LU cannot factorise accurately.
+    block_lu: Option<Result<BlockLu, LinearError>>,
     symbolic_lu: Option<SymbolicLu<usize>>,
+    /// −R (the right-hand side) and scratch of the solve.
+    rhs: Vec<f64>,
+    work: Vec<f64>,
 }
 
 impl System {
@@ -80,7 +94,7 @@ impl System {
                 lumped_area[n as usize] += mesh.area(e) / 3.0;
             }
         }
-        Self { n_dofs, pattern, values: vec![0.0; nnz], residual: vec![0.0; n_dofs], slots, diagonal, lumped_area, symbolic_lu: None }
+        Self { n_dofs, pattern, values: vec![0.0; nnz], residual: vec![0.0; n_dofs], slots, diagonal, lumped_area, block_lu: None, symbolic_lu: None, rhs: vec![0.0; n_dofs], work: vec![0.0; n_dofs] }
     }
 
     pub fn nnz(&self) -> usize {
@@ -115,23 +129,451 @@ impl System {
         }
     }
 
-    /// Solves J Δx = −R in place of the residual (which then holds Δx). The symbolic LU is
-    /// computed on the first call and reused afterwards. Returns the seconds spent in the
-    /// (symbolic and numeric) factorisation and in the triangular solves.
+    /// Solves J Δx = −R in place of the residual (which then holds Δx) with the block LU
+    /// ([`BlockLu`]), or with faer's sparse LU (partial pivoting over all rows) if the block LU's
+    /// residual ‖J Δx + R‖ exceeds 10⁻⁸ ‖R‖. The symbolic factorisations are computed on first
+    /// use and reused afterwards. Returns the seconds spent in the (symbolic and numeric)
+    /// factorisation and in the triangular solves.
     pub fn solve(&mut self) -> Result<(f64, f64), LinearError> {
         let start = std::time::Instant::now();
+        for (b, r) in self.rhs.iter_mut().zip(&self.residual) {
+            *b = -r;
+        }
+        let block = self.block_lu.get_or_insert_with(|| BlockLu::new(&self.pattern));
+        if let Ok(lu) = block {
+            lu.factorise(&self.values);
+            let factorised = start.elapsed().as_secs_f64();
+            self.residual.copy_from_slice(&self.rhs);
+            lu.solve(&mut self.residual, &mut self.work);
+            if self.accurate() {
+                return Ok((factorised, start.elapsed().as_secs_f64() - factorised));
+            }
+        }
+        let error = |e: &dyn std::fmt::Debug| LinearError::Factorisation(format!("{e:?}"));
         if self.symbolic_lu.is_none() {
-            self.symbolic_lu = Some(SymbolicLu::try_new(self.pattern.as_ref()).map_err(|e| LinearError::Factorisation(format!("{e:?}")))?);
+            self.symbolic_lu = Some(SymbolicLu::try_new(self.pattern.as_ref()).map_err(|e| error(&e))?);
         }
         let symbolic = self.symbolic_lu.clone().expect("just computed");
-        let matrix = SparseColMatRef::new(self.pattern.as_ref(), &self.values);
-        let lu = Lu::try_new_with_symbolic(symbolic, matrix).map_err(|e| LinearError::Factorisation(format!("{e:?}")))?;
+        let lu = Lu::try_new_with_symbolic(symbolic, SparseColMatRef::new(self.pattern.as_ref(), &self.values)).map_err(|e| error(&e))?;
         let factorised = start.elapsed().as_secs_f64();
-        for r in self.residual.iter_mut() {
-            *r = -*r;
-        }
-        let n = self.n_dofs;
-        lu.solve_in_place(MatMut::from_column_major_slice_mut(&mut self.residual, n, 1));
+        self.residual.copy_from_slice(&self.rhs);
+        lu.solve_in_place(MatMut::from_column_major_slice_mut(&mut self.residual, self.n_dofs, 1));
         Ok((factorised, start.elapsed().as_secs_f64() - factorised))
+    }
+
+    /// Whether x (in `residual`) solves J x = b (in `rhs`) to ‖J x − b‖ ≤ 10⁻⁸ ‖b‖.
+    fn accurate(&mut self) -> bool {
+        let r = &mut self.work;
+        r.iter_mut().zip(&self.rhs).for_each(|(r, b)| *r = -b);
+        for (j, &xj) in self.residual.iter().enumerate() {
+            let range = self.pattern.col_ptr()[j]..self.pattern.col_ptr()[j + 1];
+            for (&i, &a) in self.pattern.row_idx()[range.clone()].iter().zip(&self.values[range]) {
+                r[i] += a * xj;
+            }
+        }
+        let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        norm(r) <= 1e-8 * norm(&self.rhs)
+    }
+}
+
+/// Σ aᵢ bᵢ in eight interleaved partial sums (vectorised; the same order every time).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut sums = [0.0; 8];
+    for (a, b) in a.chunks_exact(8).zip(b.chunks_exact(8)) {
+        for k in 0..8 {
+            sums[k] += a[k] * b[k];
+        }
+    }
+    let tail = a.len() - a.len() % 8;
+    sums.iter().sum::<f64>() + a[tail..].iter().zip(&b[tail..]).map(|(a, b)| a * b).sum::<f64>()
+}
+
+/// Multifrontal sparse LU of a structurally symmetric matrix, P A Pᵀ = L U, on the supernodes of
+/// the Cholesky structure of A.
+///
+/// Ordering: AMD on the pattern of A (faer's). The three unknowns of a node have identical
+/// columns, so AMD keeps them together and every supernode holds whole nodes: its diagonal block
+/// contains each node's full (v_x, v_y, p) block, and row pivoting inside that block (partial
+/// pivoting restricted to the supernode's rows) handles the small PSPG pressure diagonal without
+/// changing the structure. The fill is that of a Cholesky factor of A, twice. faer's sparse LU
+/// pivots over all rows, so it sizes L and U by the Cholesky factor of AᵀA (COLAMD order): 4–5
+/// times these entries here (18.7 M against 3.9 M at 10k nodes), and on small systems (the
+/// default scene's 656 nodes) it picks its slow simplicial variant. A solve whose residual shows that the restricted pivoting
+/// was not enough is redone by the caller with faer's LU.
+struct BlockLu {
+    /// New index → old index of the symmetric permutation P.
+    perm: Vec<usize>,
+    /// Supernode s: columns `begin[s]..begin[s + 1]` (permuted), front rows
+    /// `rows[ptr[s]..ptr[s + 1]]`: its own columns, then the rows below them in L.
+    begin: Vec<usize>,
+    ptr: Vec<usize>,
+    rows: Vec<usize>,
+    /// Children of s: `children[child_ptr[s]..child_ptr[s + 1]]`; `relative[ptr[c] + w_c + i]`:
+    /// position in the parent's front of the i-th row below child c.
+    child_ptr: Vec<usize>,
+    children: Vec<usize>,
+    relative: Vec<usize>,
+    /// Per supernode, (index in A's values, position in its column-major front).
+    entry_ptr: Vec<usize>,
+    entries: Vec<(usize, usize)>,
+    /// Per supernode at `value_ptr[s]`: its m × w columns (L₁₁\\U₁₁ over L₂₁), then U₁₂ by rows.
+    value_ptr: Vec<usize>,
+    values: Vec<f64>,
+    /// Row order inside each supernode after pivoting, local indices, at `begin[s]..`.
+    pivots: Vec<usize>,
+    /// Contribution blocks waiting for their parent, the front's last m − w columns, and
+    /// scratch of the dense LU.
+    pending: Vec<f64>,
+    front: Vec<f64>,
+    order: Vec<usize>,
+    swap: Vec<f64>,
+    stack: MemBuffer,
+}
+
+impl BlockLu {
+    fn new(pattern: &SymbolicSparseColMat<usize>) -> Result<Self, LinearError> {
+        let error = |e: faer::sparse::FaerError| LinearError::Factorisation(format!("{e:?}"));
+        let params = CholeskySymbolicParams { supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL, ..Default::default() };
+        let cholesky = factorize_symbolic_cholesky(pattern.as_ref(), Side::Lower, SymmetricOrdering::Amd, params).map_err(error)?;
+        let SymbolicCholeskyRaw::Supernodal(supernodal) = cholesky.raw() else { unreachable!("supernodal forced") };
+        let n = pattern.nrows();
+        let perm = cholesky.perm().map_or_else(|| (0..n).collect(), |p| p.arrays().0.to_vec());
+        let n_super = supernodal.n_supernodes();
+        let mut begin = supernodal.supernode_begin().to_vec();
+        begin.push(n);
+        let (mut ptr, mut rows) = (vec![0], Vec::new());
+        for s in 0..n_super {
+            let mut below = supernodal.supernode(s).pattern().to_vec();
+            below.sort_unstable();
+            rows.extend(begin[s]..begin[s + 1]);
+            rows.extend(below);
+            ptr.push(rows.len());
+        }
+        let mut owner = vec![0; n];
+        for s in 0..n_super {
+            owner[begin[s]..begin[s + 1]].fill(s);
+        }
+        let front = |s: usize| &rows[ptr[s]..ptr[s + 1]];
+        let local = |s: usize, i: usize| front(s).binary_search(&i).expect("row in the front");
+        let width = |s: usize| begin[s + 1] - begin[s];
+        let parent = |s: usize| front(s).get(width(s)).map(|&i| owner[i]);
+        let mut child_ptr = vec![0; n_super + 1];
+        for s in 0..n_super {
+            if let Some(p) = parent(s) {
+                child_ptr[p + 1] += 1;
+            }
+        }
+        for s in 0..n_super {
+            child_ptr[s + 1] += child_ptr[s];
+        }
+        let mut children = vec![0; child_ptr[n_super]];
+        let mut next = child_ptr.clone();
+        let mut relative = vec![0; rows.len()];
+        for s in 0..n_super {
+            if let Some(p) = parent(s) {
+                children[next[p]] = s;
+                next[p] += 1;
+                for k in ptr[s] + width(s)..ptr[s + 1] {
+                    relative[k] = local(p, rows[k]);
+                }
+            }
+        }
+        // The multifrontal stack needs each supernode's children on top of it: a postorder.
+        let mut stack = Vec::new();
+        for s in 0..n_super {
+            let k = child_ptr[s + 1] - child_ptr[s];
+            if stack.len() < k || stack[stack.len() - k..] != children[child_ptr[s]..child_ptr[s + 1]] {
+                return Err(LinearError::Factorisation("supernodes not in postorder".into()));
+            }
+            stack.truncate(stack.len() - k);
+            if parent(s).is_some() {
+                stack.push(s);
+            }
+        }
+        let mut inverse = vec![0; n];
+        for (new, &old) in perm.iter().enumerate() {
+            inverse[old] = new;
+        }
+        let mut entries: Vec<(usize, usize, usize)> = Vec::with_capacity(pattern.compute_nnz());
+        for j in 0..n {
+            for k in pattern.col_ptr()[j]..pattern.col_ptr()[j + 1] {
+                let (pi, pj) = (inverse[pattern.row_idx()[k]], inverse[j]);
+                let s = owner[pi.min(pj)];
+                entries.push((s, k, local(s, pi) + local(s, pj) * front(s).len()));
+            }
+        }
+        entries.sort_unstable();
+        let mut entry_ptr = vec![0; n_super + 1];
+        for &(s, ..) in &entries {
+            entry_ptr[s + 1] += 1;
+        }
+        let mut value_ptr = vec![0];
+        for s in 0..n_super {
+            entry_ptr[s + 1] += entry_ptr[s];
+            let (m, w) = (front(s).len(), width(s));
+            value_ptr.push(value_ptr[s] + m * w + w * (m - w));
+        }
+        let max_front = (0..n_super).map(|s| front(s).len()).max().unwrap_or(0);
+        let max_rest = (0..n_super).map(|s| front(s).len() * (front(s).len() - width(s))).max().unwrap_or(0);
+        let stack = MemBuffer::new(lu_in_place_scratch::<usize, f64>(max_front, max_front, Par::Seq, Default::default()));
+        Ok(Self {
+            perm,
+            entries: entries.into_iter().map(|(_, k, at)| (k, at)).collect(),
+            entry_ptr,
+            values: vec![0.0; value_ptr[n_super]],
+            value_ptr,
+            pivots: vec![0; n],
+            pending: Vec::new(),
+            front: vec![0.0; max_rest],
+            order: vec![0; 2 * max_front],
+            swap: vec![0.0; max_front],
+            stack,
+            begin,
+            ptr,
+            rows,
+            child_ptr,
+            children,
+            relative,
+        })
+    }
+
+    /// Numeric factorisation of A (values in the order of the pattern given to `new`). The
+    /// front of supernode s (its rows × its rows) is assembled from A and the contribution
+    /// blocks of its children: its first w columns in place in `values` (they become L₁₁\U₁₁
+    /// over L₂₁), the others in `front`.
+    fn factorise(&mut self, a: &[f64]) {
+        for s in 0..self.begin.len() - 1 {
+            let (w, m) = (self.begin[s + 1] - self.begin[s], self.ptr[s + 1] - self.ptr[s]);
+            let r = m - w;
+            let (panel, upper) = self.values[self.value_ptr[s]..self.value_ptr[s + 1]].split_at_mut(m * w);
+            let rest = &mut self.front[..m * r];
+            panel.fill(0.0);
+            rest.fill(0.0);
+            for &(k, at) in &self.entries[self.entry_ptr[s]..self.entry_ptr[s + 1]] {
+                *if at < m * w { &mut panel[at] } else { &mut rest[at - m * w] } += a[k];
+            }
+            // The children's contribution blocks are the top of the stack (postorder).
+            let children = &self.children[self.child_ptr[s]..self.child_ptr[s + 1]];
+            let below = |c: usize| &self.relative[self.ptr[c] + self.begin[c + 1] - self.begin[c]..self.ptr[c + 1]];
+            let mut at = self.pending.len() - children.iter().map(|&c| below(c).len().pow(2)).sum::<usize>();
+            let start = at;
+            for &c in children {
+                let relative = below(c);
+                for (&rj, column) in relative.iter().zip(self.pending[at..].chunks_exact(relative.len())) {
+                    let target = if rj < w { &mut panel[rj * m..][..m] } else { &mut rest[(rj - w) * m..][..m] };
+                    for (&ri, &v) in relative.iter().zip(column) {
+                        target[ri] += v;
+                    }
+                }
+                at += relative.len().pow(2);
+            }
+            self.pending.truncate(start);
+            // F₁₁ = Pᵀ L₁₁ U₁₁, pivoting among the supernode's own rows only; U₁₂ = L₁₁⁻¹ P F₁₂,
+            // L₂₁ = F₂₁ U₁₁⁻¹ and the contribution F₂₂ − L₂₁ U₁₂ for the parent.
+            let (f1, f21) = MatMut::from_column_major_slice_with_stride_mut(panel, m, w, m).split_at_row_mut(w);
+            let (mut f11, mut f21) = (f1, f21);
+            let (order, order_inverse) = self.order.split_at_mut(w);
+            lu_in_place(f11.rb_mut(), order, &mut order_inverse[..w], Par::Seq, MemStack::new(&mut self.stack), Default::default());
+            self.pivots[self.begin[s]..self.begin[s + 1]].copy_from_slice(order);
+            for column in rest.chunks_exact_mut(m) {
+                self.swap[..w].copy_from_slice(&column[..w]);
+                for (x, &p) in column.iter_mut().zip(order.iter()) {
+                    *x = self.swap[p];
+                }
+            }
+            let (mut f12, f22) = MatMut::from_column_major_slice_with_stride_mut(rest, m, r, m).split_at_row_mut(w);
+            solve_unit_lower_triangular_in_place(f11.rb(), f12.rb_mut(), Par::Seq);
+            solve_lower_triangular_in_place(f11.rb().transpose(), f21.rb_mut().transpose_mut(), Par::Seq);
+            matmul(f22, Accum::Add, f21.rb(), f12.rb(), -1.0, Par::Seq);
+            for (i, row) in upper.chunks_exact_mut(r.max(1)).enumerate().take(w) {
+                for (k, u) in row.iter_mut().enumerate() {
+                    *u = rest[i + k * m];
+                }
+            }
+            for column in rest.chunks_exact(m) {
+                self.pending.extend_from_slice(&column[w..]);
+            }
+        }
+    }
+
+    /// Solves A x = b in place (`y` holds b on entry, x on return); `work`: n scratch values.
+    fn solve(&self, y: &mut [f64], work: &mut [f64]) {
+        for (k, &old) in self.perm.iter().enumerate() {
+            work[k] = y[old];
+        }
+        let x = work;
+        let mut t = vec![0.0; self.begin.windows(2).map(|b| b[1] - b[0]).max().unwrap_or(0)];
+        let mut gathered = vec![0.0; (0..self.begin.len() - 1).map(|s| self.ptr[s + 1] - self.ptr[s]).max().unwrap_or(0)];
+        for s in 0..self.begin.len() - 1 {
+            let (b, w, m) = (self.begin[s], self.begin[s + 1] - self.begin[s], self.ptr[s + 1] - self.ptr[s]);
+            let l = &self.values[self.value_ptr[s]..][..m * w];
+            let below = &self.rows[self.ptr[s] + w..self.ptr[s + 1]];
+            for (ti, &p) in t.iter_mut().zip(&self.pivots[b..b + w]) {
+                *ti = x[b + p];
+            }
+            let g = &mut gathered[..m - w];
+            g.fill(0.0);
+            for j in 0..w {
+                let (done, rest) = t[..w].split_at_mut(j + 1);
+                for (ti, &lij) in rest.iter_mut().zip(&l[j * m + j + 1..j * m + w]) {
+                    *ti -= lij * done[j];
+                }
+                for (gi, &lij) in g.iter_mut().zip(&l[w + j * m..(j + 1) * m]) {
+                    *gi += lij * done[j];
+                }
+            }
+            for (&r, &gi) in below.iter().zip(g.iter()) {
+                x[r] -= gi;
+            }
+            x[b..b + w].copy_from_slice(&t[..w]);
+        }
+        for s in (0..self.begin.len() - 1).rev() {
+            let (b, w, m) = (self.begin[s], self.begin[s + 1] - self.begin[s], self.ptr[s + 1] - self.ptr[s]);
+            let l = &self.values[self.value_ptr[s]..][..m * w];
+            let upper = &self.values[self.value_ptr[s] + m * w..self.value_ptr[s + 1]];
+            let below = &self.rows[self.ptr[s] + w..self.ptr[s + 1]];
+            let g = &mut gathered[..m - w];
+            for (gi, &r) in g.iter_mut().zip(below) {
+                *gi = x[r];
+            }
+            for i in 0..w {
+                t[i] = x[b + i] - dot(&upper[i * (m - w)..][..m - w], g);
+            }
+            for j in (0..w).rev() {
+                t[j] /= l[j + j * m];
+                let (rest, done) = t[..w].split_at_mut(j);
+                for (ti, &lij) in rest.iter_mut().zip(&l[j * m..j * m + j]) {
+                    *ti -= lij * done[0];
+                }
+            }
+            x[b..b + w].copy_from_slice(&t[..w]);
+        }
+        for (k, &old) in self.perm.iter().enumerate() {
+            y[old] = x[k];
+        }
+    }
+
+    /// Stored entries of L and U.
+    #[cfg(test)]
+    fn fill(&self) -> usize {
+        self.values.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::rectangle;
+    use std::time::Instant;
+
+    /// A Jacobian like the bench's cavity (1 × 1, Re = 100, walls fixed, one pressure pinned), or
+    /// like a coupled run's tank (0.4 × 0.15 water, slip walls, open top, a porous column with
+    /// friction in the corner).
+    fn jacobian(n: usize, coupled: bool) -> System {
+        let mesh = if coupled { rectangle([0.0, 0.0], 0.4, 0.15, n, 3 * n / 8) } else { rectangle([0.0, 0.0], 1.0, 1.0, n, n) };
+        let physics = Physics { rho: if coupled { 1000.0 } else { 1.0 }, eta: 0.01, gravity: [0.0, -9.81], dt: 0.01, advection: true, solid_pressure: coupled };
+        let column = |q: [f64; 2]| coupled && q[0] < 0.1 && q[1] < 0.1;
+        let data: Vec<ElementData> = (0..mesh.triangles.len())
+            .map(|e| {
+                let p = mesh.triangles[e].map(|i| mesh.nodes[i as usize]);
+                let area = mesh.area(e);
+                let grad = std::array::from_fn(|i| {
+                    let (j, k) = ((i + 1) % 3, (i + 2) % 3);
+                    [(p[j][1] - p[k][1]) / (2.0 * area), (p[k][0] - p[j][0]) / (2.0 * area)]
+                });
+                let phi = p.map(|q| if column(q) { 0.4 } else { 1.0 });
+                let friction = p.map(|q| if column(q) { 2e5 } else { 0.0 });
+                ElementData { grad, area, phi, phi_old: phi, v_old: p.map(|q| [q[1], -q[0]]), force: [[0.0; 2]; 3], friction, open_edges: [[0.0; 2]; 3] }
+            })
+            .collect();
+        let mut system = System::new(&mesh);
+        let x: Vec<f64> = mesh.nodes.iter().flat_map(|q| [(3.0 * q[0]).sin() * q[1], -q[0] * q[1], 9810.0 * (0.15 - q[1])]).collect();
+        let mut fixed = vec![false; system.n_dofs];
+        for e in &mesh.boundary_edges {
+            for &node in &e.nodes {
+                for c in 0..2 {
+                    fixed[dof(node as usize, c)] |= !coupled || [e.boundary < 2, e.boundary == 2][c];
+                }
+            }
+        }
+        fixed[2] |= !coupled;
+        system.assemble(&mesh, &data, &physics, &x, &fixed, &x.clone());
+        system
+    }
+
+    /// The block LU solves cavity- and tank-like Jacobians to round-off, with whole nodes in
+    /// every supernode, bit for bit the same when repeated, and agrees with faer's LU.
+    #[test]
+    fn block_lu_solves_jacobians() {
+        for coupled in [false, true] {
+            let mut system = jacobian(16, coupled);
+            let lu = BlockLu::new(&system.pattern).unwrap();
+            for s in 0..lu.begin.len() - 1 {
+                let mut nodes: Vec<usize> = lu.perm[lu.begin[s]..lu.begin[s + 1]].iter().map(|&i| i / 3).collect();
+                nodes.sort_unstable();
+                assert!(nodes.chunks(3).all(|c| c.len() == 3 && c[0] == c[2]), "supernode {s} splits a node");
+            }
+            let b = system.residual.clone();
+            system.solve().unwrap();
+            let x = system.residual.clone();
+            assert!(system.accurate(), "block LU not accurate");
+            system.residual.copy_from_slice(&b);
+            system.solve().unwrap();
+            assert!(system.residual.iter().zip(&x).all(|(a, b)| a.to_bits() == b.to_bits()), "not deterministic");
+            system.rhs.copy_from_slice(&b);
+            let faer = Lu::try_new_with_symbolic(SymbolicLu::try_new(system.pattern.as_ref()).unwrap(), SparseColMatRef::new(system.pattern.as_ref(), &system.values)).unwrap();
+            faer.solve_in_place(MatMut::from_column_major_slice_mut(&mut system.rhs, system.n_dofs, 1));
+            let scale = system.rhs.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            assert!(x.iter().zip(&system.rhs).all(|(a, b)| (a + b).abs() <= 1e-9 * scale), "block LU and faer's LU differ");
+        }
+    }
+
+    /// Fastest of three: faer's sparse LU (as this solver used before the block LU) and the block
+    /// LU, symbolic + numeric factorisation, solve, stored factor entries, residual.
+    /// `SIDES=25,49,99,199 cargo test --release -p fluid --lib lu_timings -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn lu_timings() {
+        let sides: Vec<usize> = std::env::var("SIDES").map_or(vec![25, 49, 99], |s| s.split(',').map(|v| v.parse().unwrap()).collect());
+        let ms = |t: Instant| 1e3 * t.elapsed().as_secs_f64();
+        for coupled in [false, true] {
+            for &side in &sides {
+                let mut system = jacobian(side, coupled);
+                let (n, b) = (system.n_dofs, system.residual.clone());
+                let relative_residual = |s: &mut System, x: &[f64]| {
+                    s.residual.copy_from_slice(x);
+                    s.rhs.copy_from_slice(&b);
+                    s.accurate();
+                    s.work.iter().map(|v| v * v).sum::<f64>().sqrt() / b.iter().map(|v| v * v).sum::<f64>().sqrt()
+                };
+                eprintln!("{} {n} unknowns, {} non-zeros", if coupled { "tank" } else { "cavity" }, system.nnz());
+                let t = Instant::now();
+                let symbolic = SymbolicLu::try_new(system.pattern.as_ref()).unwrap();
+                let (symbolic_ms, mut best, mut x) = (ms(t), [f64::MAX; 2], b.clone());
+                for _ in 0..3 {
+                    let t = Instant::now();
+                    let lu = Lu::try_new_with_symbolic(symbolic.clone(), SparseColMatRef::new(system.pattern.as_ref(), &system.values)).unwrap();
+                    best[0] = best[0].min(ms(t));
+                    x.copy_from_slice(&b);
+                    let t = Instant::now();
+                    lu.solve_in_place(MatMut::from_column_major_slice_mut(&mut x, n, 1));
+                    best[1] = best[1].min(ms(t));
+                }
+                eprintln!("  faer LU   symbolic {symbolic_ms:7.1} ms, numeric {:7.2} ms, solve {:6.2} ms, residual {:.0e}", best[0], best[1], relative_residual(&mut system, &x));
+                let t = Instant::now();
+                let mut lu = BlockLu::new(&system.pattern).unwrap();
+                let (symbolic_ms, mut best, mut work) = (ms(t), [f64::MAX; 2], vec![0.0; n]);
+                for _ in 0..3 {
+                    let t = Instant::now();
+                    lu.factorise(&system.values);
+                    best[0] = best[0].min(ms(t));
+                    x.copy_from_slice(&b);
+                    let t = Instant::now();
+                    lu.solve(&mut x, &mut work);
+                    best[1] = best[1].min(ms(t));
+                }
+                eprintln!("  block LU  symbolic {symbolic_ms:7.1} ms, numeric {:7.2} ms, solve {:6.2} ms, residual {:.0e}, L+U {} entries", best[0], best[1], relative_residual(&mut system, &x), lu.fill());
+            }
+        }
     }
 }
