@@ -40,6 +40,20 @@ pub fn granular_bin() -> PathBuf {
     binary("granular")
 }
 
+/// The workspace's `examples/` folder.
+pub fn examples() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples")
+}
+
+/// examples/settling_disk.toml (and its packing) in `dir`, with `max_time` simulated seconds.
+pub fn settling_scene(dir: &TempDir, max_time: f64) -> PathBuf {
+    let packing = std::fs::read_to_string(examples().join("settling_disk_packing.json")).unwrap();
+    dir.write("settling_disk_packing.json", &packing);
+    let text = std::fs::read_to_string(examples().join("settling_disk.toml")).unwrap();
+    let text = replace_once(&text, "max_time = 0.5", &format!("max_time = {max_time}"));
+    dir.write("settling_disk.toml", &text)
+}
+
 /// Folder of the test scenes (`tests/scenes`).
 pub fn scenes_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes")

@@ -2,27 +2,15 @@
 //! the same states as the solvers linked in one process, a killed solver detected within a
 //! second with every file valid and nothing left behind, and two runs at once.
 
-use integration::{binary, run_command, TempDir};
+use integration::{binary, examples, settling_scene, run_command, TempDir};
 use schemas::protocol::{DiskState, PHASE_FINAL};
 use schemas::record::{Log, Message};
 use schemas::session::alive;
 use schemas::transport::nodes_of_run;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn examples() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples")
-}
-
-/// examples/settling_disk.toml (and its packing) in `dir`, with `max_time` simulated seconds.
-fn settling_scene(dir: &TempDir, max_time: f64) -> PathBuf {
-    let packing = std::fs::read_to_string(examples().join("settling_disk_packing.json")).unwrap();
-    dir.write("settling_disk_packing.json", &packing);
-    let text = std::fs::read_to_string(examples().join("settling_disk.toml")).unwrap();
-    let text = integration::replace_once(&text, "max_time = 0.5", &format!("max_time = {max_time}"));
-    dir.write("settling_disk.toml", &text)
-}
 
 fn coupler_run(scene: &Path, out: &Path) -> integration::RunOutput {
     run_command(&binary("coupler"), [Path::new("run"), scene, Path::new("--out"), out, Path::new("--quiet")], None)

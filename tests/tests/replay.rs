@@ -3,24 +3,12 @@
 //! message is named (step, topic, element, field); a log of another protocol version, a
 //! truncated log and a corrupted chunk are refused with an error naming the file.
 
-use integration::{binary, run_command, RunOutput, TempDir};
+use integration::{binary, settling_scene, run_command, RunOutput, TempDir};
 use schemas::protocol::{PHASE_FINAL, PROTOCOL_VERSION};
 use schemas::record::{Log, Message, Recorder, RunMetadata};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-fn examples() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples")
-}
-
-/// examples/settling_disk.toml (and its packing) in `dir`, with `max_time` simulated seconds.
-fn settling_scene(dir: &TempDir, max_time: f64) -> PathBuf {
-    let packing = std::fs::read_to_string(examples().join("settling_disk_packing.json")).unwrap();
-    dir.write("settling_disk_packing.json", &packing);
-    let text = std::fs::read_to_string(examples().join("settling_disk.toml")).unwrap();
-    let text = integration::replace_once(&text, "max_time = 0.5", &format!("max_time = {max_time}"));
-    dir.write("settling_disk.toml", &text)
-}
 
 /// `coupler run SCENE --out OUT --quiet`, which must succeed; returns its log.
 fn record(scene: &Path, out: &Path) -> PathBuf {
