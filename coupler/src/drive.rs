@@ -41,6 +41,8 @@ pub enum CoupleError {
     Protocol { role: &'static str, step: u64, message: String },
     #[error("the {role} solver was not ready within {timeout:?} of its launch")]
     Startup { role: &'static str, timeout: Duration },
+    #[error("the {role} solver did not report DONE within {timeout:?} of FINISH")]
+    Finish { role: &'static str, timeout: Duration },
     #[error("interrupted by a signal at step {step}")]
     Interrupted { step: u64 },
 }
@@ -91,15 +93,15 @@ fn now_ns() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
 }
 
-/// Runs `scene` into `options.out` (scene files for the solvers, `exchange.mcap`, the VTK series
-/// written by the solvers). On failure everything written so far stays valid.
-pub fn drive(scene: &CoupledScene, options: &DriveOptions) -> Result<Outcome, CoupleError> {
+/// Runs `scene` as run `run` ([`run_id`]) into `options.out` (scene files for the solvers,
+/// `exchange.mcap`, the VTK series written by the solvers). On failure every solver still there
+/// is aborted and stopped, and everything written so far stays valid.
+pub fn drive(scene: &CoupledScene, options: &DriveOptions, run: &str) -> Result<Outcome, CoupleError> {
     let out = &options.out;
-    let run = run_id();
-    let commands = write_inputs(scene, out, &run)?;
+    let commands = write_inputs(scene, out, run)?;
     remove_stale_nodes();
-    let link = Link::open(&run, Role::Coupler)?;
-    let mut metadata = RunMetadata::new(scene.resolved_toml(), run.clone());
+    let link = Link::open(run, Role::Coupler)?;
+    let mut metadata = RunMetadata::new(scene.resolved_toml(), run);
     metadata.extra.insert("name".into(), scene.name.clone());
     let mut recorder = Recorder::create(&out.join("exchange.mcap"), &metadata)?;
     for (key, path) in scene.input_files() {
@@ -108,13 +110,13 @@ pub fn drive(scene: &CoupledScene, options: &DriveOptions) -> Result<Outcome, Co
     }
     let mut driver = Driver { scene, link, recorder: Some(recorder), solvers: Vec::new(), queue: Vec::new(), step: 0, disk_count: 0, node_count: 0, handshake_done: false };
     let started = Instant::now();
-    let result = driver.launch(commands, options.by_hand).and_then(|()| driver.lead(options.quiet));
+    let result = driver.launch(commands, options.by_hand).and_then(|()| driver.lead(options.quiet)).and_then(|outcome| driver.finish().map(|()| outcome));
     let result = match result {
-        Ok(mut outcome) => driver.finish().map(|()| {
-            outcome.run = run.clone();
+        Ok(mut outcome) => {
+            outcome.run = run.to_string();
             outcome.wall_seconds = started.elapsed().as_secs_f64();
-            outcome
-        }),
+            Ok(outcome)
+        }
         Err(e) => {
             driver.abort();
             Err(e)
@@ -294,7 +296,11 @@ impl Driver<'_> {
 
     /// Waits for the fluid's final forces of the current step.
     fn final_forces(&mut self) -> Result<(), CoupleError> {
-        self.take(|m| matches!(m, Incoming::Forces(h) if h.phase == PHASE_FINAL), None)?;
+        let step = self.step;
+        self.take(|m| matches!(m, Incoming::Forces(h) if h.phase == PHASE_FINAL && h.step == step), None)?;
+        if self.queue.iter().any(|m| matches!(m, Incoming::Forces(_))) {
+            return Err(CoupleError::Protocol { role: "fluid", step, message: "more than one final forces message".into() });
+        }
         Ok(())
     }
 
@@ -327,8 +333,14 @@ impl Driver<'_> {
 
     /// A solver that died, vanished or fell silent ends the run.
     fn watch(&mut self) -> Result<(), CoupleError> {
-        let step = self.step;
         let silence = self.handshake_done;
+        if !self.solvers.iter_mut().any(|s| !s.finished && s.check(silence).is_some()) {
+            return Ok(());
+        }
+        // A solver that just exited may have sent its DONE or FAILED last: that message, not
+        // the exit, says how it ended.
+        self.pump()?;
+        let step = self.step;
         for s in self.solvers.iter_mut().filter(|s| !s.finished) {
             if let Some(why) = s.check(silence) {
                 let pid = s.pid.map_or("?".into(), |p| p.to_string());
@@ -420,9 +432,13 @@ impl Driver<'_> {
     fn finish(&mut self) -> Result<(), CoupleError> {
         let finish = self.command(COMMAND_FINISH, 0.0);
         self.send(finish)?;
+        let deadline = Instant::now() + FINISH_GRACE;
         let mut done = 0;
         while done < self.solvers.len() {
-            self.take(|m| matches!(m, Incoming::Status(s) if s.kind == STATUS_DONE), None)?;
+            if self.take(|m| matches!(m, Incoming::Status(s) if s.kind == STATUS_DONE), Some(deadline))?.is_none() {
+                let late = self.solvers.iter().find(|s| !s.finished).map_or("a", |s| s.role.name());
+                return Err(CoupleError::Finish { role: late, timeout: FINISH_GRACE });
+            }
             done += 1;
         }
         for s in &mut self.solvers {

@@ -10,7 +10,7 @@
 //! mismatch.
 
 use clap::{Parser, Subcommand};
-use coupler::drive::{drive, CoupleError, DriveOptions, Outcome};
+use coupler::drive::{drive, run_id, CoupleError, DriveOptions, Outcome};
 use coupler::replay::{replay, ReplayOptions, ReplayReport};
 use coupler::scene::CoupledScene;
 use coupler::summary::{CoupledSummary, DryComparison};
@@ -108,19 +108,23 @@ fn main() -> ExitCode {
     }
 }
 
-/// Drives the run, writes `summary.json` whatever happens, and prints it.
+/// Drives the run, writes `summary.json` whatever happens (again after the dry comparison),
+/// and prints it.
 fn run(scene: &CoupledScene, options: &DriveOptions, compare_dry: bool) -> Result<(), Box<dyn std::error::Error>> {
-    let result = drive(scene, options);
+    let run = run_id();
+    let result = drive(scene, options, &run);
     let (outcome, status) = match &result {
         Ok(o) => (o.clone(), o.status.clone()),
-        Err(e) => (Outcome::default(), format!("failed: {e}")),
+        Err(e) => (Outcome { run: run.clone(), ..Outcome::default() }, format!("failed: {e}")),
     };
     let mut summary = CoupledSummary::gather(scene, &options.out, &outcome, status);
-    if result.is_ok() && compare_dry && scene.is_immersed() {
-        summary.dry = Some(dry_comparison(scene, &options.out, options.quiet, summary.r_star)?);
-    }
-    summary.write(&options.out).map_err(|e| format!("{}: {e}", options.out.join("summary.json").display()))?;
+    let write = |summary: &CoupledSummary| summary.write(&options.out).map_err(|e| format!("{}: {e}", options.out.join("summary.json").display()));
+    write(&summary)?;
     result.map_err(|e: CoupleError| Box::new(e) as Box<dyn std::error::Error>)?;
+    if compare_dry && scene.is_immersed() {
+        summary.dry = Some(dry_comparison(scene, &options.out, options.quiet, summary.r_star)?);
+        write(&summary)?;
+    }
     summary.print();
     println!("  outputs in {}", options.out.display());
     Ok(())

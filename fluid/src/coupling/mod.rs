@@ -74,6 +74,8 @@ pub struct Coupling {
     phi: Vec<f64>,
     /// The disks' implicit drag of the current step.
     drags: Vec<forces::ImplicitDrag>,
+    /// Centre, radius and volume of the disks `locations` and `kernel` were built for.
+    spread_geometry: Vec<[f64; 4]>,
 }
 
 impl Coupling {
@@ -85,7 +87,7 @@ impl Coupling {
                 nodal_area[n as usize] += mesh.area(e) / 3.0;
             }
         }
-        Self { settings, locator: Locator::new(mesh), nodal_area, locations: Vec::new(), kernel: Kernel::default(), phi: vec![1.0; mesh.nodes.len()], drags: Vec::new() }
+        Self { settings, locator: Locator::new(mesh), nodal_area, locations: Vec::new(), kernel: Kernel::default(), phi: vec![1.0; mesh.nodes.len()], drags: Vec::new(), spread_geometry: Vec::new() }
     }
 
     pub fn locator(&self) -> &Locator {
@@ -155,14 +157,30 @@ impl Coupling {
     }
 
     /// Checks and locates every disk, and builds the kernel of the settings' method.
+    /// Locating and the kernel are skipped when the disks' geometry (centre, radius, volume) is
+    /// the one of the last spread: porosity and drag of one solve share them.
     fn spread(&mut self, mesh: &Mesh, disks: &[DiskState]) -> Result<(), CouplingError> {
-        self.locations.clear();
         for (p, disk) in disks.iter().enumerate() {
             check(p, disk)?;
-            let location = self.locator.locate(disk.position).ok_or(CouplingError::Outside { disk: p, position: disk.position })?;
-            self.locations.push(location);
+        }
+        let geometry = |d: &DiskState| [d.position[0], d.position[1], d.radius, d.volume];
+        if self.spread_geometry.len() == disks.len() && self.spread_geometry.iter().zip(disks).all(|(g, d)| *g == geometry(d)) {
+            return Ok(());
+        }
+        self.spread_geometry.clear();
+        self.locations.clear();
+        for (p, disk) in disks.iter().enumerate() {
+            let location = self.locator.locate(disk.position).ok_or(CouplingError::Outside { disk: p, position: disk.position });
+            match location {
+                Ok(location) => self.locations.push(location),
+                Err(e) => {
+                    self.locations.clear();
+                    return Err(e);
+                }
+            }
         }
         self.kernel.build(mesh, &self.locator, self.settings.porosity, disks, &self.locations);
+        self.spread_geometry.extend(disks.iter().map(geometry));
         Ok(())
     }
 }

@@ -115,6 +115,9 @@ pub fn nodal_porosity(kernel: &Kernel, disks: &[DiskState], nodal_area: &[f64], 
         *phi = 1.0 - *phi / area;
         report.solid_volume += (1.0 - *phi) * area;
         report.min_porosity = report.min_porosity.min(*phi);
+        // A weight of −1e-12 (a disk on an element edge, located with a tolerance) can leave a
+        // node at 1 + ε: a round-off, not fluid.
+        *phi = phi.min(1.0);
         if *phi < min_porosity {
             *phi = min_porosity;
             report.clamped_nodes += 1;
