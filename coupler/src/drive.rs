@@ -166,10 +166,6 @@ pub(crate) fn write_inputs(scene: &CoupledScene, out: &Path, run: &str) -> Resul
     Ok(commands)
 }
 
-fn role_name(role: Role) -> &'static str {
-    role.name()
-}
-
 impl Driver<'_> {
     /// Launches the solvers (or prints their command lines for a launch by hand) and performs
     /// the handshake: READY from each (protocol version, counts), then START.
@@ -178,7 +174,7 @@ impl Driver<'_> {
             let solver = if by_hand {
                 let line = std::iter::once(program.display().to_string()).chain(args).collect::<Vec<_>>().join(" ");
                 eprintln!("waiting for the {} solver; start it with:\n  {line}", role.name());
-                Solver::by_hand(role, line)
+                Solver::by_hand(role)
             } else {
                 Solver::launch(role, &program, &args).map_err(|source| CoupleError::Launch { role: role.name(), program: program.clone(), source })?
             };
@@ -344,7 +340,7 @@ impl Driver<'_> {
         for s in self.solvers.iter_mut().filter(|s| !s.finished) {
             if let Some(why) = s.check(silence) {
                 let pid = s.pid.map_or("?".into(), |p| p.to_string());
-                return Err(CoupleError::Gone { role: role_name(s.role), pid, why, step });
+                return Err(CoupleError::Gone { role: s.role.name(), pid, why, step });
             }
         }
         Ok(())

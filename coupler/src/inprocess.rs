@@ -101,8 +101,9 @@ impl Coupled {
     }
 }
 
-/// Runs `scene` in this process until the grains rest or time runs out (no VTK frames but the
-/// first; the granular summary into `out/granular`), calling `on_step` after every step.
+/// Runs `scene` in this process until the grains rest or time runs out (granular VTK frames at
+/// the start and the end only; the granular summary into `out/granular`), calling `on_step`
+/// after every step.
 pub fn run_in_process(scene: &CoupledScene, out: &Path, mut on_step: impl FnMut(&Coupled)) -> Result<(Outcome, Coupled), InProcessError> {
     let started = Instant::now();
     let mut coupled = Coupled::initialize(scene, out)?;

@@ -23,8 +23,6 @@ pub struct Solver {
     pub last_heard: Instant,
     /// It reported DONE: its exit is expected.
     pub finished: bool,
-    /// The command line, for messages.
-    pub command: String,
 }
 
 /// Why a solver is no longer taking part.
@@ -49,13 +47,12 @@ impl Solver {
     /// Launches `program args…`, its output going to this process's.
     pub fn launch(role: Role, program: &Path, args: &[String]) -> std::io::Result<Self> {
         let child = Command::new(program).args(args).spawn()?;
-        let command = std::iter::once(program.display().to_string()).chain(args.iter().cloned()).collect::<Vec<_>>().join(" ");
-        Ok(Self { role, pid: Some(child.id()), child: Some(child), last_heard: Instant::now(), finished: false, command })
+        Ok(Self { role, pid: Some(child.id()), child: Some(child), last_heard: Instant::now(), finished: false })
     }
 
-    /// A solver the user starts by hand with `command`.
-    pub fn by_hand(role: Role, command: String) -> Self {
-        Self { role, child: None, pid: None, last_heard: Instant::now(), finished: false, command }
+    /// A solver the user starts by hand (its pid comes with its READY).
+    pub fn by_hand(role: Role) -> Self {
+        Self { role, child: None, pid: None, last_heard: Instant::now(), finished: false }
     }
 
     /// `Some(why)` when the solver is gone or silent (silence counts only when `watch_silence`:

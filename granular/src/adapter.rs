@@ -43,7 +43,13 @@ pub fn couple(options: &CoupleOptions) -> Result<(), AdapterError> {
     let loaded = LoadedScene::load(&options.scene)?;
     let mut grains = Participant::initialize_coupled(&loaded, &options.out, &options.vtk_root)?;
     let disks = grains.world.disks.len() as u32;
-    let session = Session::connect(&options.run, Role::Granular, disks, 0, "grainflow granular (NSCD)", options.startup_timeout)?;
+    let session = match Session::connect(&options.run, Role::Granular, disks, 0, "grainflow granular (NSCD)", options.startup_timeout) {
+        Ok(session) => session,
+        Err(e) => {
+            let _ = grains.finalize(format!("failed: {e}"));
+            return Err(e.into());
+        }
+    };
     let mut adapter = Adapter { session, volume_scale: options.volume_scale, step: 0 };
     let outcome = adapter.serve(&mut grains);
     let status = match &outcome {

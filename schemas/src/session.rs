@@ -44,7 +44,7 @@ pub struct Session {
 impl Session {
     /// Opens the run's ports, starts the heartbeat, reports READY with the solver's disk and
     /// node counts, and waits up to `timeout` for the coupler's START (a wrong protocol version
-    /// in it is an error).
+    /// in it is an error). A failure after READY is reported to the coupler as FAILED.
     pub fn connect(run: &str, role: Role, disk_count: u32, node_count: u32, description: &str, timeout: Duration) -> Result<Self, SessionError> {
         let link = Link::open(run, role)?;
         let heartbeat = Heartbeat::start(run, role)?;
@@ -52,23 +52,35 @@ impl Session {
         ready.disk_count = disk_count;
         ready.node_count = node_count;
         link.send_status(ready)?;
+        Self::await_start(link, heartbeat, timeout).map_err(|(link, e)| {
+            let _ = link.send_status(Status::new(role, STATUS_FAILED, 0, &e.to_string()));
+            e
+        })
+    }
+
+    /// Waits for START after READY; on failure returns the link (to report FAILED on it).
+    fn await_start(link: Link, heartbeat: Heartbeat, timeout: Duration) -> Result<Self, (Link, SessionError)> {
         let deadline = Instant::now() + timeout;
         let start = loop {
-            if let Some(command) = link.receive_command()? {
-                break command;
+            match link.receive_command() {
+                Ok(Some(command)) => break command,
+                Ok(None) => {}
+                Err(e) => return Err((link, e.into())),
             }
             if Instant::now() >= deadline {
-                return Err(SessionError::StartTimeout(timeout));
+                return Err((link, SessionError::StartTimeout(timeout)));
             }
-            link.wait(POLL)?;
+            if link.wait(POLL).is_err() {
+                return Err((link, SessionError::Interrupted));
+            }
         };
         if start.protocol_version != PROTOCOL_VERSION {
-            return Err(SessionError::Protocol(format!("the coupler speaks protocol version {}, this solver {PROTOCOL_VERSION}", start.protocol_version)));
+            return Err((link, SessionError::Protocol(format!("the coupler speaks protocol version {}, this solver {PROTOCOL_VERSION}", start.protocol_version))));
         }
         match start.kind {
             COMMAND_START => Ok(Self { link, start, _heartbeat: heartbeat }),
-            COMMAND_ABORT => Err(SessionError::Aborted),
-            kind => Err(SessionError::Protocol(format!("expected the START command (kind {COMMAND_START}), got kind {kind}"))),
+            COMMAND_ABORT => Err((link, SessionError::Aborted)),
+            kind => Err((link, SessionError::Protocol(format!("expected the START command (kind {COMMAND_START}), got kind {kind}")))),
         }
     }
 

@@ -108,7 +108,7 @@ fn readers(what: &str) -> &'static [Role] {
     }
 }
 
-/// A received slice message, copied out of shared memory with its raw bytes for the recorder.
+/// A received slice message (header and elements), copied out of shared memory.
 pub struct Received<H, T> {
     pub header: H,
     pub items: Vec<T>,
@@ -197,8 +197,9 @@ impl Link {
         Ok(())
     }
 
-    /// Sleeps until a peer wakes this participant or `timeout` passes. Returns the roles that
-    /// sent a message or a heartbeat, or `Err` on SIGINT/SIGTERM.
+    /// Sleeps until a peer wakes this participant or `timeout` passes. Returns the event ids
+    /// received (the sender's role for a message, [`HEARTBEAT_EVENT`] + role for a heartbeat),
+    /// or `Err` on SIGINT/SIGTERM.
     pub fn wait(&self, timeout: Duration) -> Result<Vec<usize>, Interrupted> {
         let mut woken = Vec::new();
         let _ = self.wake.timed_wait(|e| woken.push(e.id.as_value()), timeout);

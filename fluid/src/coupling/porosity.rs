@@ -2,8 +2,8 @@
 //! over the nodes with weights w_pi summing to one (the *kernel*), and
 //!   φ_i = 1 − Σ_p w_pi V_p / ∫N_i dΩ,
 //! so that Σ_i (1 − φ_i) ∫N_i dΩ = Σ_p V_p Σ_i w_pi = Σ_p V_p exactly (before clamping). The same
-//! weights spread the reaction force on the fluid ([`crate::coupling::forces`]), which makes a
-//! fluid at rest around resting grains exactly hydrostatic in the discrete equations.
+//! weights spread the drag's reaction on the fluid and average the fluid velocity the drag sees
+//! ([`crate::coupling::forces`]), which makes the drag's momentum balance exact.
 
 use super::locator::{Locator, Location};
 use super::overlap::disk_triangle_area;

@@ -95,7 +95,7 @@ impl CoupledFluid {
             self.fluid.phi_old.copy_from_slice(&self.actual);
             Ok(report)
         });
-        if start {
+        if start && porosity.is_ok() {
             std::mem::swap(&mut self.actual, &mut phi);
         }
         self.scratch = phi;
