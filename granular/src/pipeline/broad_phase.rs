@@ -114,8 +114,10 @@ impl CellGrid {
         }
         // Keep the grid within a few cells per disk even if a few grains fly far away.
         let mut h = h;
-        let cells = |h: f64| (((hi.x - lo.x) / h) as usize + 1) * (((hi.y - lo.y) / h) as usize + 1);
-        while cells(h) > 16 * points.len() + 1024 {
+        // Counted in f64: a grain flung to 1e30 m must not overflow the count (a non-finite
+        // extent gives one cell, and the run's breakdown check reports the state).
+        let cells = |h: f64| ((hi.x - lo.x) / h + 1.0) * ((hi.y - lo.y) / h + 1.0);
+        while cells(h) > (16 * points.len() + 1024) as f64 {
             h *= 2.0;
         }
         let nx = ((hi.x - lo.x) / h) as usize + 1;
@@ -211,5 +213,22 @@ fn push_disk_pair(disks: &Disks, i: u32, j: u32, cutoff: f64, out: &mut Vec<Cand
     if (disks.world[a] - disks.world[b]).norm_squared() < reach * reach {
         let (disk, other) = if i < j { (i, j) } else { (j, i) };
         out.push(Candidate { key: ContactKey::DiskDisk { disk, other }, force_n: 0.0, force_t: 0.0 });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A grain flung far away (or to a non-finite place) coarsens the grid instead of
+    /// overflowing its cell count; every point stays binned.
+    #[test]
+    fn far_and_non_finite_points_are_binned_without_overflow() {
+        for far in [Vec2::new(1e30, 1e30), Vec2::new(f64::NAN, 0.0), Vec2::new(f64::INFINITY, 1.0)] {
+            let points = [Vec2::new(0.0, 0.0), Vec2::new(1e-3, 2e-3), far];
+            let grid = CellGrid::new(&points, 1e-3);
+            assert_eq!(grid.order.len(), 3);
+            assert_eq!(*grid.start.last().unwrap(), 3);
+        }
     }
 }
