@@ -4,7 +4,6 @@
 
 use crate::process::{bin_dir, Gone, Solver};
 use crate::scene::CoupledScene;
-use granular::pipeline::RestCriterion;
 use schemas::protocol::*;
 use schemas::record::{RecordError, Recorder, RunMetadata};
 use schemas::transport::{remove_stale_nodes, Link, TransportError, HEARTBEAT_EVENT};
@@ -221,7 +220,7 @@ impl Driver<'_> {
     fn lead(&mut self, quiet: bool) -> Result<Outcome, CoupleError> {
         let g = &self.scene.grains.scene.time;
         let c = &self.scene.coupling;
-        let criterion = RestCriterion { dt: c.dt, rest_energy: g.rest_energy, min_duration: g.min_time, max_duration: g.max_time };
+        let criterion = g.rest_criterion();
         let bar = crate::progress::bar(quiet, g.max_time);
         let mut state = self.particles(0)?;
         let mut outcome = Outcome::default();

@@ -8,7 +8,6 @@ use crate::scene::CoupledScene;
 use fluid::coupling::step::CoupledFluid;
 use fluid::coupling::Coupling;
 use granular::coupling::disk_states;
-use granular::pipeline::RestCriterion;
 use granular::run::Participant;
 use schemas::protocol::{DiskForce, DiskState};
 use std::path::Path;
@@ -108,7 +107,7 @@ pub fn run_in_process(scene: &CoupledScene, out: &Path, mut on_step: impl FnMut(
     let started = Instant::now();
     let mut coupled = Coupled::initialize(scene, out)?;
     let (g, c) = (&scene.grains.scene.time, &scene.coupling);
-    let criterion = RestCriterion { dt: c.dt, rest_energy: g.rest_energy, min_duration: g.min_time, max_duration: g.max_time };
+    let criterion = g.rest_criterion();
     let pc = c.predictor_corrector;
     let rest = loop {
         let w = &coupled.grains.world;

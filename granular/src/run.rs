@@ -6,7 +6,7 @@ use crate::output::packing::Packing;
 use crate::output::summary::{Orientations, SolverFigures, Summary, WallSeconds};
 use crate::output::vtk::{VtkError, VtkSeries};
 use crate::output::write_atomic;
-use crate::pipeline::{RestCriterion, World};
+use crate::pipeline::World;
 use crate::scene::{build_world, LoadedScene, SceneError};
 use crate::geometry::Vec2;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -123,7 +123,7 @@ pub fn run(loaded: &LoadedScene, options: &RunOptions) -> Result<Summary, RunErr
     let mut p = Participant::initialize(loaded, &options.out, &options.out, options.quiet)?;
     let scene = &loaded.scene;
     let bar = collapse_bar(options.quiet, scene.time.max_time);
-    let criterion = RestCriterion { dt: scene.time.dt, rest_energy: scene.time.rest_energy, min_duration: scene.time.min_time, max_duration: scene.time.max_time };
+    let criterion = scene.time.rest_criterion();
     let start = Instant::now();
     let mut next_frame = scene.output.interval;
     let outcome = loop {

@@ -53,6 +53,13 @@ pub struct TimeSection {
     pub max_displacement: f64,
 }
 
+impl TimeSection {
+    /// When a collapse stops: at rest after `min_time`, or at `max_time`, checked every `dt`.
+    pub fn rest_criterion(&self) -> crate::pipeline::RestCriterion {
+        crate::pipeline::RestCriterion { dt: self.dt, rest_energy: self.rest_energy, min_duration: self.min_time, max_duration: self.max_time }
+    }
+}
+
 impl Default for TimeSection {
     fn default() -> Self {
         Self { dt: 1e-3, max_time: 5.0, min_time: 0.1, rest_energy: 1e-5, min_substeps: 1, max_displacement: 0.125 }
