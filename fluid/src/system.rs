@@ -16,6 +16,7 @@ use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Accum, MatMut, Par, Side};
+use rayon::prelude::*;
 
 /// Unknown number of component `c` (0, 1: velocity; 2: pressure) of node `n`.
 #[inline]
@@ -29,6 +30,13 @@ pub enum LinearError {
     Factorisation(String),
 }
 
+/// The nodes `nodes` (a range of node numbers) and, in increasing order, every element with a
+/// node among them: one thread's share of the assembly.
+struct Part {
+    nodes: std::ops::Range<usize>,
+    elements: Vec<u32>,
+}
+
 /// Compressed-column pattern, values and the positions each element writes to.
 pub struct System {
     pub n_dofs: usize,
@@ -38,6 +46,9 @@ pub struct System {
     /// Per element, position in `values` of local (row a, column b), row-major.
     slots: Vec<[u32; DOFS * DOFS]>,
     diagonal: Vec<u32>,
+    /// The assembly's parts, four per thread of rayon's pool (one if it has one thread):
+    /// consecutive node ranges with about as many elements each.
+    parts: Vec<Part>,
     /// ∫ N_n dΩ per node (m²).
     pub lumped_area: Vec<f64>,
     /// Built on the first solve and kept while the pattern lives: the block LU, and faer's
@@ -88,13 +99,15 @@ impl System {
             .map(|t| std::array::from_fn(|ab| position(dof(t[ab / DOFS / 3] as usize, ab / DOFS % 3), dof(t[ab % DOFS / 3] as usize, ab % DOFS % 3))))
             .collect();
         let diagonal = (0..n_dofs).map(|i| position(i, i)).collect();
+        let threads = rayon::current_num_threads();
+        let parts = partition(mesh, if threads > 1 { 4 * threads } else { 1 });
         let mut lumped_area = vec![0.0; n_nodes];
         for (e, t) in mesh.triangles.iter().enumerate() {
             for &n in t {
                 lumped_area[n as usize] += mesh.area(e) / 3.0;
             }
         }
-        Self { n_dofs, pattern, values: vec![0.0; nnz], residual: vec![0.0; n_dofs], slots, diagonal, lumped_area, block_lu: None, symbolic_lu: None, rhs: vec![0.0; n_dofs], work: vec![0.0; n_dofs] }
+        Self { n_dofs, pattern, values: vec![0.0; nnz], residual: vec![0.0; n_dofs], slots, diagonal, parts, lumped_area, block_lu: None, symbolic_lu: None, rhs: vec![0.0; n_dofs], work: vec![0.0; n_dofs] }
     }
 
     pub fn nnz(&self) -> usize {
@@ -103,24 +116,47 @@ impl System {
 
     /// Assembles R(x) and J(x) = ∂R/∂x from the element residuals. Rows flagged in `fixed` take
     /// the Dirichlet form R_i = x_i − x̄_i, J_ii = 1, with x̄ in `fixed_value`.
+    ///
+    /// In parallel over the [`Part`]s: a part owns the residual rows and the
+    /// Jacobian columns of its nodes and evaluates every element touching them (the few elements
+    /// on the border between parts are evaluated by both), so each entry receives its element
+    /// contributions in increasing element order, as in a serial loop: the result is the same,
+    /// bit for bit, whatever the number of parts.
     pub fn assemble(&mut self, mesh: &Mesh, data: &[ElementData], physics: &Physics, x: &[f64], fixed: &[bool], fixed_value: &[f64]) {
-        self.values.fill(0.0);
-        self.residual.fill(0.0);
-        for (e, t) in mesh.triangles.iter().enumerate() {
-            let xe: [D; DOFS] = std::array::from_fn(|a| D::variable(x[dof(t[a / 3] as usize, a % 3)], a));
-            let re = crate::element::residual(&data[e], physics, &xe);
-            let slots = &self.slots[e];
-            for a in 0..DOFS {
-                let row = dof(t[a / 3] as usize, a % 3);
-                if fixed[row] {
-                    continue;
-                }
-                self.residual[row] += re[a].value;
-                for b in 0..DOFS {
-                    self.values[slots[a * DOFS + b] as usize] += re[a].grad[b];
+        let col_ptr = self.pattern.col_ptr();
+        let (mut values, mut residual) = (&mut self.values[..], &mut self.residual[..]);
+        let mut jobs = Vec::with_capacity(self.parts.len());
+        for part in &self.parts {
+            let (v, rest) = values.split_at_mut(col_ptr[dof(part.nodes.end, 0)] - col_ptr[dof(part.nodes.start, 0)]);
+            let (r, rest_r) = residual.split_at_mut(dof(part.nodes.end, 0) - dof(part.nodes.start, 0));
+            (values, residual) = (rest, rest_r);
+            jobs.push((part, v, r));
+        }
+        let slots = &self.slots;
+        let job = |(part, values, residual): (&Part, &mut [f64], &mut [f64])| {
+            let (first_value, first_row) = (col_ptr[dof(part.nodes.start, 0)], dof(part.nodes.start, 0));
+            values.fill(0.0);
+            residual.fill(0.0);
+            for &e in &part.elements {
+                let (e, t) = (e as usize, mesh.triangles[e as usize]);
+                let xe: [D; DOFS] = std::array::from_fn(|a| D::variable(x[dof(t[a / 3] as usize, a % 3)], a));
+                let re = crate::element::residual(&data[e], physics, &xe);
+                let owned = t.map(|n| part.nodes.contains(&(n as usize)));
+                for a in 0..DOFS {
+                    let row = dof(t[a / 3] as usize, a % 3);
+                    if fixed[row] {
+                        continue;
+                    }
+                    if owned[a / 3] {
+                        residual[row - first_row] += re[a].value;
+                    }
+                    for b in (0..DOFS).filter(|b| owned[b / 3]) {
+                        values[slots[e][a * DOFS + b] as usize - first_value] += re[a].grad[b];
+                    }
                 }
             }
-        }
+        };
+        jobs.into_par_iter().with_max_len(1).for_each(job);
         for (i, &is_fixed) in fixed.iter().enumerate() {
             if is_fixed {
                 self.residual[i] = x[i] - fixed_value[i];
@@ -174,6 +210,33 @@ impl System {
         let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
         norm(r) <= 1e-8 * norm(&self.rhs)
     }
+}
+
+/// `count` consecutive node ranges, cut where the running count of (element, node) incidences
+/// reaches k/count of the total, each with the elements touching it.
+fn partition(mesh: &Mesh, count: usize) -> Vec<Part> {
+    let n = mesh.nodes.len();
+    let mut incidences = vec![0usize; n + 1];
+    for t in &mesh.triangles {
+        for &v in t {
+            incidences[v as usize + 1] += 1;
+        }
+    }
+    for v in 0..n {
+        incidences[v + 1] += incidences[v];
+    }
+    let mut cuts: Vec<usize> = (0..count).map(|k| incidences.partition_point(|&c| c * count < k * incidences[n])).collect();
+    cuts.push(n);
+    let mut parts: Vec<Part> = cuts.windows(2).map(|c| Part { nodes: c[0]..c[1], elements: Vec::new() }).collect();
+    for (e, t) in mesh.triangles.iter().enumerate() {
+        let mut touched: Vec<usize> = t.iter().map(|&v| cuts.partition_point(|&c| c <= v as usize) - 1).collect();
+        touched.sort_unstable();
+        touched.dedup();
+        for k in touched {
+            parts[k].elements.push(e as u32);
+        }
+    }
+    parts
 }
 
 /// Σ aᵢ bᵢ in eight interleaved partial sums (vectorised; the same order every time).
@@ -470,6 +533,11 @@ mod tests {
     /// like a coupled run's tank (0.4 × 0.15 water, slip walls, open top, a porous column with
     /// friction in the corner).
     fn jacobian(n: usize, coupled: bool) -> System {
+        jacobian_in_parts(n, coupled, None)
+    }
+
+    /// [`jacobian`] assembled in `parts` parts (default: one per core).
+    fn jacobian_in_parts(n: usize, coupled: bool, parts: Option<usize>) -> System {
         let mesh = if coupled { rectangle([0.0, 0.0], 0.4, 0.15, n, 3 * n / 8) } else { rectangle([0.0, 0.0], 1.0, 1.0, n, n) };
         let physics = Physics { rho: if coupled { 1000.0 } else { 1.0 }, eta: 0.01, gravity: [0.0, -9.81], dt: 0.01, advection: true, solid_pressure: coupled };
         let column = |q: [f64; 2]| coupled && q[0] < 0.1 && q[1] < 0.1;
@@ -497,8 +565,23 @@ mod tests {
             }
         }
         fixed[2] |= !coupled;
+        if let Some(count) = parts {
+            system.parts = partition(&mesh, count);
+            assert_eq!(system.parts.iter().map(|p| p.nodes.len()).sum::<usize>(), mesh.nodes.len());
+        }
         system.assemble(&mesh, &data, &physics, &x, &fixed, &x.clone());
         system
+    }
+
+    /// The assembly in 1, 2, 3 or 7 parts gives the same residual and Jacobian, bit for bit.
+    #[test]
+    fn assembly_is_the_same_in_any_number_of_parts() {
+        let serial = jacobian_in_parts(13, true, Some(1));
+        for count in [2, 3, 7] {
+            let system = jacobian_in_parts(13, true, Some(count));
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert!(bits(&system.values) == bits(&serial.values) && bits(&system.residual) == bits(&serial.residual), "{count} parts");
+        }
     }
 
     /// The block LU solves cavity- and tank-like Jacobians to round-off, with whole nodes in
