@@ -13,8 +13,10 @@ pub enum Condition {
     Parabolic { max: f64 },
     /// Slip / symmetry: zero normal velocity, free tangential velocity (straight, axis-aligned).
     Slip,
-    /// Open boundary: prescribed pressure p (Pa), i.e. traction −p n (do-nothing for the viscous part).
-    Open { pressure: f64 },
+    /// Open boundary: prescribed pressure p (Pa), i.e. traction −p n (do-nothing for the viscous
+    /// part), with the backflow stabilisation of coefficient `backflow` (β ≥ 0, see
+    /// [`crate::element`]) where the flow enters.
+    Open { pressure: f64, backflow: f64 },
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -39,8 +41,8 @@ pub struct Constraints {
     pub traction: Vec<[f64; 2]>,
     /// Whether any boundary fixes the pressure level (else the mean pressure is constrained).
     pub pressure_level_fixed: bool,
-    /// Boundaries with an open condition.
-    pub open_boundaries: Vec<u32>,
+    /// Boundaries with an open condition, with their backflow coefficient β.
+    pub open_boundaries: Vec<(u32, f64)>,
     /// A node of the first open boundary and its prescribed pressure (Pa): the level of the
     /// hydrostatic initial state.
     pub open_reference: Option<(usize, f64)>,
@@ -80,9 +82,9 @@ impl Constraints {
                         c.fix(m as usize, axis, 0.0);
                     }
                 }
-                Condition::Open { pressure } => {
+                Condition::Open { pressure, backflow } => {
                     c.pressure_level_fixed = true;
-                    c.open_boundaries.push(bc.boundary);
+                    c.open_boundaries.push((bc.boundary, backflow));
                     if let (None, Some(&m)) = (c.open_reference, nodes.first()) {
                         c.open_reference = Some((m as usize, pressure));
                     }

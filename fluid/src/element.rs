@@ -6,7 +6,7 @@
 //! interstitial velocity (interpolated from nodal v_i/φ_i), the residuals are, for test functions
 //! (w, q) and backward Euler in time:
 //!   R_w = ∫ w·ρ(v − vⁿ)/Δt + ∫ w·ρ ∇·(v ⊗ u) + ∫ 2ηφ d(u) : ∇w − ∫ p ∇·w − ∫ w·(f + φρg)
-//!         + ∫_Γopen w·(p₀ n − ηφ (∇u)ᵀn)
+//!         + ∫_Γopen w·(p₀ n − ηφ (∇u)ᵀn − β ρ (u·n)₋ v)
 //!         + ∫ τ (u·∇w)·r_M + ∫ ρ τ_c (∇·w)(∇·v + ∂φ/∂t)                       [SUPG, LSIC]
 //!   R_q = ∫ q (∂φ/∂t + ∇·v) + ∫ (τ/ρ) ∇q·r_M                                      [PSPG]
 //! with the strong momentum residual r_M = ρ(v − vⁿ)/Δt + ρ∇·(v ⊗ u) − 2η d(u)∇φ + ∇p − f − φρg
@@ -15,6 +15,13 @@
 //! (the second derivatives of P1 fields vanish), ∂φ/∂t = (φ − φⁿ)/Δt, and the element parameters
 //! τ = [(2/Δt)² + (2|u|/h)² + (4ν/h²)²]^(−1/2), τ_c = |u| h min(½, |u| h / (6ν)), ν = η/ρ,
 //! h the diameter of the disc of the triangle's area.
+//!
+//! Backflow stabilisation (Bazilevs et al. 2009; Esmaily Moghadam et al. 2011): where fluid enters
+//! through an open boundary, (u·n)₋ = min(u·n, 0) < 0, the do-nothing condition lets the
+//! advected kinetic energy ½ρ|u|²|u·n| flow in unchecked, and a circulation through the boundary
+//! can feed itself until the solve diverges (the water surface above a collapsing column does
+//! so). The term −β ρ (u·n)₋ v·w removes β ρ |u|²|u·n| there: with β ≥ ½ the boundary adds no
+//! energy. It vanishes on outflow, so fully developed outflow is unchanged.
 
 use crate::dual::Dual;
 
@@ -63,6 +70,8 @@ pub struct ElementData {
     /// Per local edge k (nodes k, k+1): its outward normal times its length if it lies on an open
     /// boundary, else zero.
     pub open_edges: [[f64; 2]; 3],
+    /// Per local edge k: the backflow coefficient β of its open boundary (0 elsewhere).
+    pub backflow: [f64; 3],
 }
 
 /// Barycentric coordinates of the 3-point rule exact for quadratics (weights A/3).
@@ -134,6 +143,15 @@ pub fn residual(e: &ElementData, k: &Physics, x: &[D; DOFS]) -> [D; DOFS] {
             let t = (grad_u[0][a] * ln[0] + grad_u[1][a] * ln[1]).scale(k.eta * phi_edge * 0.5);
             r[3 * i + a] += -t;
             r[3 * j + a] += -t;
+        }
+        // Backflow: −∫_Γ β ρ (u·n)₋ v·w ds, nodal quadrature (L/2 per end node).
+        if k.advection && e.backflow[edge] > 0.0 {
+            for n in [i, j] {
+                let inflow = (u[n][0] * ln[0] + u[n][1] * ln[1]).min(D::ZERO);
+                for a in 0..2 {
+                    r[3 * n + a] += (inflow * v(n, a)).scale(-0.5 * e.backflow[edge] * k.rho);
+                }
+            }
         }
     }
     // Quadrature-point terms.

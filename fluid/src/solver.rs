@@ -77,7 +77,7 @@ pub struct Fluid {
     system: System,
     geometry: Vec<([[f64; 2]; 3], f64)>,
     /// Per triangle, outward normal × length of its edges on open boundaries.
-    open_edges: Vec<[[f64; 2]; 3]>,
+    open_edges: Vec<([[f64; 2]; 3], [f64; 3])>,
     /// Unknowns (v_x, v_y, p) per node.
     pub x: Vec<f64>,
     pub phi: Vec<f64>,
@@ -218,7 +218,7 @@ impl Fluid {
             .iter()
             .zip(&self.geometry)
             .zip(&self.open_edges)
-            .map(|((t, &(grad, area)), &open_edges)| {
+            .map(|((t, &(grad, area)), &(open_edges, backflow))| {
                 let at = |f: &dyn Fn(usize) -> f64| t.map(|i| f(i as usize));
                 ElementData {
                     grad,
@@ -229,6 +229,7 @@ impl Fluid {
                     force: t.map(|i| self.force[i as usize]),
                     friction: t.map(|i| self.friction[i as usize]),
                     open_edges,
+                    backflow,
                 }
             })
             .collect();
@@ -343,24 +344,29 @@ impl Fluid {
     }
 }
 
-/// Outward normal × length of every triangle edge lying on one of the `open` boundaries.
-fn open_edges(mesh: &Mesh, open: &[u32]) -> Vec<[[f64; 2]; 3]> {
-    let mut on_open = std::collections::HashSet::new();
-    for e in mesh.boundary_edges.iter().filter(|e| open.contains(&e.boundary)) {
-        on_open.insert((e.nodes[0], e.nodes[1]));
+/// Per triangle edge lying on one of the `open` boundaries (boundary, backflow β): its outward
+/// normal × length and its β; zero for the other edges.
+fn open_edges(mesh: &Mesh, open: &[(u32, f64)]) -> Vec<([[f64; 2]; 3], [f64; 3])> {
+    let mut on_open = std::collections::HashMap::new();
+    for e in &mesh.boundary_edges {
+        if let Some(&(_, backflow)) = open.iter().find(|(b, _)| *b == e.boundary) {
+            on_open.insert((e.nodes[0], e.nodes[1]), backflow);
+        }
     }
     mesh.triangles
         .iter()
         .map(|t| {
-            std::array::from_fn(|k| {
-                let (a, b) = (t[k], t[(k + 1) % 3]);
-                if on_open.contains(&(a, b)) {
+            let edge = |k: usize| (t[k], t[(k + 1) % 3]);
+            let normals = std::array::from_fn(|k| {
+                let (a, b) = edge(k);
+                if on_open.contains_key(&(a, b)) {
                     let (p, q) = (mesh.nodes[a as usize], mesh.nodes[b as usize]);
                     [q[1] - p[1], p[0] - q[0]]
                 } else {
                     [0.0, 0.0]
                 }
-            })
+            });
+            (normals, std::array::from_fn(|k| on_open.get(&edge(k)).copied().unwrap_or(0.0)))
         })
         .collect()
 }

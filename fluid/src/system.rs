@@ -551,7 +551,7 @@ mod tests {
                 });
                 let phi = p.map(|q| if column(q) { 0.4 } else { 1.0 });
                 let friction = p.map(|q| if column(q) { 2e5 } else { 0.0 });
-                ElementData { grad, area, phi, phi_old: phi, v_old: p.map(|q| [q[1], -q[0]]), force: [[0.0; 2]; 3], friction, open_edges: [[0.0; 2]; 3] }
+                ElementData { grad, area, phi, phi_old: phi, v_old: p.map(|q| [q[1], -q[0]]), force: [[0.0; 2]; 3], friction, open_edges: [[0.0; 2]; 3], backflow: [0.0; 3] }
             })
             .collect();
         let mut system = System::new(&mesh);

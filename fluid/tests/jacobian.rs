@@ -33,6 +33,7 @@ fn random_element(rng: &mut Rng) -> ElementData {
         force: std::array::from_fn(|_| [rng.uniform(-100.0, 100.0), rng.uniform(-100.0, 100.0)]),
         friction: std::array::from_fn(|_| rng.uniform(0.0, 1e4)),
         open_edges,
+        backflow: [0.0, 1.0, 0.0],
     }
 }
 

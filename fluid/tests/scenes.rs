@@ -162,7 +162,7 @@ fn gmsh_mesh_with_default_boundary() {
     let names: Vec<&str> = conditions.iter().map(|c| fluid.mesh.boundaries[c.boundary as usize].as_str()).collect();
     assert_eq!(names, ["Bottom", "Top", "Cylinder", "Left", "Right"]);
     assert_eq!(conditions[2].condition, Condition::Velocity([0.0, 0.0]));
-    assert_eq!(conditions[4].condition, Condition::Open { pressure: 0.0 });
+    assert_eq!(conditions[4].condition, Condition::Open { pressure: 0.0, backflow: 1.0 });
 }
 
 #[test]
@@ -284,6 +284,17 @@ fn unknown_boundary_name() {
     assert_contains(&error_of(&path), &["key `boundary[0].value`: expected no `value` in a no_slip boundary, found [1, 0]"]);
     let path = write_scene("default_boundary_value", &format!("default_boundary = \"open\"\n{BASE}"));
     assert_contains(&error_of(&path), &["key `default_boundary`", "unknown variant `open`", "expected `no_slip` or `slip`"]);
+}
+
+#[test]
+fn backflow_out_of_range_or_on_a_wall() {
+    let open = "type = \"open\"";
+    let path = write_scene("backflow_negative", &BASE.replace(open, &format!("{open}\nbackflow = -0.5")));
+    assert_contains(&error_of(&path), &["key `boundary[3].backflow`: expected a finite backflow coefficient >= 0", "found -0.5"]);
+    let path = write_scene("backflow_nan", &BASE.replace(open, &format!("{open}\nbackflow = nan")));
+    assert_contains(&error_of(&path), &["key `boundary[3].backflow`", "found NaN"]);
+    let path = write_scene("backflow_on_a_wall", &BASE.replace("type = \"no_slip\"", "type = \"no_slip\"\nbackflow = 1.0"));
+    assert_contains(&error_of(&path), &["key `boundary[0].backflow`: expected no `backflow` in a no_slip boundary, found 1"]);
 }
 
 #[test]

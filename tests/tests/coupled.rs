@@ -212,3 +212,26 @@ fn an_immersed_column_collapses_stably_and_is_compared_with_its_dry_run() {
     assert!(run.stdout.contains("immersed / dry"), "{}", run.stdout);
     eprintln!("R* immersed {wet:.3}, dry {dry:.3}");
 }
+
+#[test]
+#[ignore = "long validation (about 6 minutes): cargo test --release -p integration --test coupled -- --ignored"]
+fn the_study_column_at_aspect_ratio_2_collapses_stably_under_water() {
+    // examples/immersed_column.toml: the study's A = 2 column (1,142 grains, 3,657 disks) in its
+    // water tank. Stable: at rest before the 5 s limit, every fluid step and granular sub-step
+    // converged (before the open surface's backflow stabilisation, this run blew up at t ≈ 0.68 s).
+    // Mobility lower under water than in air for the same packing: the study's finding for tall
+    // columns. One realisation, deterministic (same seed, same packing for both runs); measured
+    // R* 2.23 against 2.42, a margin of 8 %.
+    let dir = TempDir::new("coupled-study-a2");
+    let out = dir.join("out");
+    let scene = examples().join("immersed_column.toml");
+    let run = run_command(&binary("coupler"), [Path::new("run"), &scene, Path::new("--out"), &out, Path::new("--quiet"), Path::new("--compare-dry")], None);
+    run.assert_success().assert_no_panic();
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["status"], "rest", "{summary}");
+    assert_eq!(summary["fluid"]["unconverged_steps"], 0);
+    assert_eq!(summary["coupling"]["unconverged_substeps"], 0);
+    let (wet, dry) = (summary["R_star"].as_f64().unwrap(), summary["dry"]["R_star"].as_f64().unwrap());
+    eprintln!("A = 2: R* immersed {wet:.3}, dry {dry:.3}");
+    assert!(wet < dry, "R* immersed {wet} is not below dry {dry}");
+}

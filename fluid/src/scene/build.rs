@@ -1,6 +1,7 @@
 //! From a validated scene to a solver ready to step: mesh, boundary conditions resolved against
 //! the mesh's boundary names, porosity field, physics and Newton settings.
 
+use super::schema::DEFAULT_BACKFLOW;
 use super::{BoundaryType, DefaultBoundary, LoadedScene, NewtonMode, SceneError};
 use crate::boundary::{BoundaryCondition, Condition};
 use crate::element::Physics;
@@ -37,7 +38,7 @@ impl LoadedScene {
                 BoundaryType::NoSlip => Condition::Velocity([0.0, 0.0]),
                 BoundaryType::Parabolic => Condition::Parabolic { max: b.max_velocity.unwrap_or_default() },
                 BoundaryType::Slip => Condition::Slip,
-                BoundaryType::Open => Condition::Open { pressure: b.pressure.unwrap_or_default() },
+                BoundaryType::Open => Condition::Open { pressure: b.pressure.unwrap_or_default(), backflow: b.backflow.unwrap_or(DEFAULT_BACKFLOW) },
             };
             given.push(BoundaryCondition { boundary, condition });
         }

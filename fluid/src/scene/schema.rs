@@ -126,7 +126,14 @@ pub struct Boundary {
     /// Pressure (Pa) of an `open` boundary; default 0.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pressure: Option<f64>,
+    /// Backflow stabilisation coefficient β ≥ 0 of an `open` boundary; default 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub backflow: Option<f64>,
 }
+
+/// β of an open boundary that does not give one: FEBio's default; ≥ ½ makes the boundary
+/// energy-stable ([`crate::element`]).
+pub const DEFAULT_BACKFLOW: f64 = 1.0;
 
 /// Initial (and, in a fluid-only run, constant) porosity φ: a uniform `value` or one value per
 /// node from `file`, then the `regions` painted over it in order.
@@ -239,14 +246,16 @@ impl Scene {
     }
 
     /// Fills the defaults that depend on other keys, so that the resolved scene states them:
-    /// `porosity.value = 1` without a porosity file, `pressure = 0` on open boundaries.
+    /// `porosity.value = 1` without a porosity file, `pressure = 0` and `backflow` =
+    /// [`DEFAULT_BACKFLOW`] on open boundaries.
     pub fn fill_defaults(&mut self) {
         if self.porosity.value.is_none() && self.porosity.file.is_none() {
             self.porosity.value = Some(1.0);
         }
         for b in &mut self.boundaries {
-            if b.kind == BoundaryType::Open && b.pressure.is_none() {
-                b.pressure = Some(0.0);
+            if b.kind == BoundaryType::Open {
+                b.pressure.get_or_insert(0.0);
+                b.backflow.get_or_insert(DEFAULT_BACKFLOW);
             }
         }
     }
@@ -365,16 +374,19 @@ impl Boundary {
         let value = self.value.map(|v| format!("[{}, {}]", v[0], v[1]));
         let max_velocity = self.max_velocity.map(|v| v.to_string());
         let pressure = self.pressure.map(|v| v.to_string());
+        let backflow = self.backflow.map(|v| v.to_string());
         match self.kind {
             BoundaryType::Velocity => {
                 needs("value", self.value.is_some())?;
                 refuses("max_velocity", max_velocity)?;
                 refuses("pressure", pressure)?;
+                refuses("backflow", backflow)?;
             }
             BoundaryType::Parabolic => {
                 needs("max_velocity", self.max_velocity.is_some())?;
                 refuses("value", value)?;
                 refuses("pressure", pressure)?;
+                refuses("backflow", backflow)?;
             }
             BoundaryType::Open => {
                 refuses("value", value)?;
@@ -384,6 +396,7 @@ impl Boundary {
                 refuses("value", value)?;
                 refuses("max_velocity", max_velocity)?;
                 refuses("pressure", pressure)?;
+                refuses("backflow", backflow)?;
             }
         }
         if let Some(v) = self.value {
@@ -396,6 +409,9 @@ impl Boundary {
         }
         if let Some(v) = self.pressure {
             check(path, &key("pressure"), v, v.is_finite(), "a finite pressure (Pa)")?;
+        }
+        if let Some(v) = self.backflow {
+            check(path, &key("backflow"), v, v.is_finite() && v >= 0.0, "a finite backflow coefficient >= 0 (0: none; >= 0.5: energy-stable)")?;
         }
         Ok(())
     }
