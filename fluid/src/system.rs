@@ -284,13 +284,118 @@ struct BlockLu {
     values: Vec<f64>,
     /// Row order inside each supernode after pivoting, local indices, at `begin[s]..`.
     pivots: Vec<usize>,
-    /// Contribution blocks waiting for their parent, the front's last m − w columns, and
-    /// scratch of the dense LU.
+    /// Contribution blocks waiting for their parent (kept for its capacity).
+    pending: Vec<f64>,
+    /// How the numeric factorisation is split between threads.
+    plan: Task,
+}
+
+/// The elimination tree of the supernodes, to split the factorisation into [`Task`]s.
+struct Plan<'a> {
+    /// Per supernode: (rows m, columns w) of its front; its children.
+    shapes: &'a [(usize, usize)],
+    child_ptr: &'a [usize],
+    children: &'a [usize],
+    /// Per supernode: flops of its subtree, and the subtree's first supernode (postorder).
+    subtree: Vec<f64>,
+    first: Vec<usize>,
+    /// Subtrees with less work than this are not split further.
+    threshold: f64,
+}
+
+impl<'a> Plan<'a> {
+    /// Flops of a supernode of m rows and w columns (r = m − w): ⅔w³ (dense LU) + 2w²r (the
+    /// two triangular solves) + 2wr² (the update of the contribution block).
+    fn flops((m, w): (usize, usize)) -> f64 {
+        let (w, r) = (w as f64, (m - w) as f64);
+        2.0 / 3.0 * w * w * w + 2.0 * w * w * r + 2.0 * w * r * r
+    }
+
+    fn new(shapes: &'a [(usize, usize)], parents: &[Option<usize>], child_ptr: &'a [usize], children: &'a [usize]) -> Self {
+        let n = shapes.len();
+        let (mut subtree, mut first): (Vec<f64>, Vec<usize>) = (shapes.iter().map(|&x| Self::flops(x)).collect(), (0..n).collect());
+        for s in 0..n {
+            if let Some(p) = parents[s] {
+                subtree[p] += subtree[s];
+                first[p] = first[p].min(first[s]);
+            }
+        }
+        let total: f64 = (0..n).filter(|&s| parents[s].is_none()).map(|s| subtree[s]).sum();
+        Self { shapes, child_ptr, children, subtree, first, threshold: total / 16.0 }
+    }
+
+    fn kids(&self, s: usize) -> &'a [usize] {
+        &self.children[self.child_ptr[s]..self.child_ptr[s + 1]]
+    }
+
+    /// The task of the consecutive sibling subtrees rooted at `roots`: two parts with about
+    /// half the work each if there are several roots; for one root, the chain of single
+    /// children below it as the task's own supernodes after one part for the subtrees where
+    /// the chain branches; no parts below [`Plan::threshold`].
+    fn task(&self, roots: &[usize]) -> Task {
+        let Some(&last) = roots.last() else { return self.leaf(0..0) };
+        let span = self.first[roots[0]]..last + 1;
+        let work: f64 = roots.iter().map(|&r| self.subtree[r]).sum();
+        if work < self.threshold {
+            return self.leaf(span);
+        }
+        if roots.len() > 1 {
+            let mut before = 0.0;
+            let half = roots[..roots.len() - 1].iter().position(|&r| {
+                before += self.subtree[r];
+                2.0 * before >= work
+            });
+            let k = half.map_or(roots.len() - 1, |k| k + 1);
+            return Task { start: span.start, range: span.end..span.end, parts: vec![self.task(&roots[..k]), self.task(&roots[k..])], workspace: self.workspace(span.end..span.end) };
+        }
+        let mut bottom = last;
+        while let [only] = self.kids(bottom) {
+            bottom = *only;
+        }
+        if self.kids(bottom).is_empty() {
+            return self.leaf(span);
+        }
+        Task { start: span.start, range: bottom..last + 1, parts: vec![self.task(self.kids(bottom))], workspace: self.workspace(bottom..last + 1) }
+    }
+
+    fn leaf(&self, range: std::ops::Range<usize>) -> Task {
+        Task { start: range.start, range: range.clone(), parts: Vec::new(), workspace: self.workspace(range) }
+    }
+
+    /// Scratch for the supernodes `range`.
+    fn workspace(&self, range: std::ops::Range<usize>) -> std::sync::Mutex<Workspace> {
+        let shapes = &self.shapes[range];
+        let max_front = shapes.iter().map(|s| s.0).max().unwrap_or(0);
+        let max_rest = shapes.iter().map(|&(m, w)| m * (m - w)).max().unwrap_or(0);
+        std::sync::Mutex::new(Workspace {
+            pending: Vec::new(),
+            front: vec![0.0; max_rest],
+            order: vec![0; 2 * max_front],
+            swap: vec![0.0; max_front],
+            stack: MemBuffer::new(lu_in_place_scratch::<usize, f64>(max_front, max_front, Par::Seq, Default::default())),
+        })
+    }
+}
+
+/// Scratch of the factorisation of some supernodes: the contribution blocks of a task's second
+/// part, the front's last m − w columns, and scratch of the dense LU.
+struct Workspace {
     pending: Vec<f64>,
     front: Vec<f64>,
     order: Vec<usize>,
     swap: Vec<f64>,
     stack: MemBuffer,
+}
+
+/// A share of the numeric factorisation: the supernodes `start..range.end`, in postorder: first
+/// the subtrees of `parts` (none, one, or two independent ones, run in parallel), then the
+/// supernodes `range` in order, whose children are in the parts. Every supernode is computed
+/// exactly as in a serial postorder loop, so the factors do not depend on the threads.
+struct Task {
+    start: usize,
+    range: std::ops::Range<usize>,
+    parts: Vec<Task>,
+    workspace: std::sync::Mutex<Workspace>,
 }
 
 impl BlockLu {
@@ -376,9 +481,9 @@ impl BlockLu {
             let (m, w) = (front(s).len(), width(s));
             value_ptr.push(value_ptr[s] + m * w + w * (m - w));
         }
-        let max_front = (0..n_super).map(|s| front(s).len()).max().unwrap_or(0);
-        let max_rest = (0..n_super).map(|s| front(s).len() * (front(s).len() - width(s))).max().unwrap_or(0);
-        let stack = MemBuffer::new(lu_in_place_scratch::<usize, f64>(max_front, max_front, Par::Seq, Default::default()));
+        let shapes: Vec<(usize, usize)> = (0..n_super).map(|s| (front(s).len(), width(s))).collect();
+        let parents: Vec<Option<usize>> = (0..n_super).map(parent).collect();
+        let plan = Plan::new(&shapes, &parents, &child_ptr, &children).task(&(0..n_super).filter(|&s| parents[s].is_none()).collect::<Vec<_>>());
         Ok(Self {
             perm,
             entries: entries.into_iter().map(|(_, k, at)| (k, at)).collect(),
@@ -387,10 +492,7 @@ impl BlockLu {
             value_ptr,
             pivots: vec![0; n],
             pending: Vec::new(),
-            front: vec![0.0; max_rest],
-            order: vec![0; 2 * max_front],
-            swap: vec![0.0; max_front],
-            stack,
+            plan,
             begin,
             ptr,
             rows,
@@ -400,62 +502,100 @@ impl BlockLu {
         })
     }
 
-    /// Numeric factorisation of A (values in the order of the pattern given to `new`). The
-    /// front of supernode s (its rows × its rows) is assembled from A and the contribution
-    /// blocks of its children: its first w columns in place in `values` (they become L₁₁\U₁₁
-    /// over L₂₁), the others in `front`.
+    /// Numeric factorisation of A (values in the order of the pattern given to `new`), running
+    /// the [`Task`]s of `plan`.
     fn factorise(&mut self, a: &[f64]) {
-        for s in 0..self.begin.len() - 1 {
-            let (w, m) = (self.begin[s + 1] - self.begin[s], self.ptr[s + 1] - self.ptr[s]);
-            let r = m - w;
-            let (panel, upper) = self.values[self.value_ptr[s]..self.value_ptr[s + 1]].split_at_mut(m * w);
-            let rest = &mut self.front[..m * r];
-            panel.fill(0.0);
-            rest.fill(0.0);
-            for &(k, at) in &self.entries[self.entry_ptr[s]..self.entry_ptr[s + 1]] {
-                *if at < m * w { &mut panel[at] } else { &mut rest[at - m * w] } += a[k];
+        let (mut values, mut pivots, mut stack) = (std::mem::take(&mut self.values), std::mem::take(&mut self.pivots), std::mem::take(&mut self.pending));
+        stack.clear();
+        self.run(&self.plan, a, &mut values, &mut pivots, &mut stack);
+        (self.values, self.pivots, self.pending) = (values, pivots, stack);
+    }
+
+    /// Runs `task`: its parts (two of them in parallel, the first one's contribution blocks
+    /// then the second one's pushed on `stack`, as a serial postorder loop would leave them),
+    /// then its own supernodes. `values` and `pivots` start at the task's first supernode.
+    fn run(&self, task: &Task, a: &[f64], values: &mut [f64], pivots: &mut [usize], stack: &mut Vec<f64>) {
+        let mut guard = task.workspace.lock().expect("no panic while held");
+        let workspace = &mut *guard;
+        let split = |s: usize| (self.value_ptr[s] - self.value_ptr[task.start], self.begin[s] - self.begin[task.start]);
+        let (own_values, own_pivots) = split(task.range.start);
+        let (values_before, values) = values.split_at_mut(own_values);
+        let (pivots_before, pivots) = pivots.split_at_mut(own_pivots);
+        match &task.parts[..] {
+            [] => {}
+            [only] => self.run(only, a, values_before, pivots_before, stack),
+            [first, second] => {
+                let (v, p) = split(second.start);
+                let (first_values, second_values) = values_before.split_at_mut(v);
+                let (first_pivots, second_pivots) = pivots_before.split_at_mut(p);
+                let second_stack = &mut workspace.pending;
+                second_stack.clear();
+                rayon::join(|| self.run(first, a, first_values, first_pivots, stack), || self.run(second, a, second_values, second_pivots, second_stack));
+                stack.extend_from_slice(second_stack);
             }
-            // The children's contribution blocks are the top of the stack (postorder).
-            let children = &self.children[self.child_ptr[s]..self.child_ptr[s + 1]];
-            let below = |c: usize| &self.relative[self.ptr[c] + self.begin[c + 1] - self.begin[c]..self.ptr[c + 1]];
-            let mut at = self.pending.len() - children.iter().map(|&c| below(c).len().pow(2)).sum::<usize>();
-            let start = at;
-            for &c in children {
-                let relative = below(c);
-                for (&rj, column) in relative.iter().zip(self.pending[at..].chunks_exact(relative.len())) {
-                    let target = if rj < w { &mut panel[rj * m..][..m] } else { &mut rest[(rj - w) * m..][..m] };
-                    for (&ri, &v) in relative.iter().zip(column) {
-                        target[ri] += v;
-                    }
+            _ => unreachable!("a task has at most two parts"),
+        }
+        for s in task.range.clone() {
+            let (v, p) = (self.value_ptr[s] - self.value_ptr[task.range.start], self.begin[s] - self.begin[task.range.start]);
+            let w = self.begin[s + 1] - self.begin[s];
+            self.factorise_supernode(s, a, &mut values[v..v + self.value_ptr[s + 1] - self.value_ptr[s]], &mut pivots[p..p + w], stack, workspace);
+        }
+    }
+
+    /// Supernode s: its front (its rows × its rows) is assembled from A and the contribution
+    /// blocks of its children (the top of `stack`), its first w columns in place in `values`
+    /// (they become L₁₁\U₁₁ over L₂₁, then U₁₂ by rows follows), the others in the workspace's
+    /// `front`; its own contribution block is pushed on `stack`, its row order goes to `pivots`.
+    fn factorise_supernode(&self, s: usize, a: &[f64], values: &mut [f64], pivots: &mut [usize], stack: &mut Vec<f64>, workspace: &mut Workspace) {
+        let (w, m) = (self.begin[s + 1] - self.begin[s], self.ptr[s + 1] - self.ptr[s]);
+        let r = m - w;
+        let (panel, upper) = values.split_at_mut(m * w);
+        let rest = &mut workspace.front[..m * r];
+        panel.fill(0.0);
+        rest.fill(0.0);
+        for &(k, at) in &self.entries[self.entry_ptr[s]..self.entry_ptr[s + 1]] {
+            *if at < m * w { &mut panel[at] } else { &mut rest[at - m * w] } += a[k];
+        }
+        // The children's contribution blocks are the top of the stack (postorder).
+        let children = &self.children[self.child_ptr[s]..self.child_ptr[s + 1]];
+        let below = |c: usize| &self.relative[self.ptr[c] + self.begin[c + 1] - self.begin[c]..self.ptr[c + 1]];
+        let mut at = stack.len() - children.iter().map(|&c| below(c).len().pow(2)).sum::<usize>();
+        let start = at;
+        for &c in children {
+            let relative = below(c);
+            for (&rj, column) in relative.iter().zip(stack[at..].chunks_exact(relative.len())) {
+                let target = if rj < w { &mut panel[rj * m..][..m] } else { &mut rest[(rj - w) * m..][..m] };
+                for (&ri, &v) in relative.iter().zip(column) {
+                    target[ri] += v;
                 }
-                at += relative.len().pow(2);
             }
-            self.pending.truncate(start);
-            // F₁₁ = Pᵀ L₁₁ U₁₁, pivoting among the supernode's own rows only; U₁₂ = L₁₁⁻¹ P F₁₂,
-            // L₂₁ = F₂₁ U₁₁⁻¹ and the contribution F₂₂ − L₂₁ U₁₂ for the parent.
-            let (f1, f21) = MatMut::from_column_major_slice_with_stride_mut(panel, m, w, m).split_at_row_mut(w);
-            let (mut f11, mut f21) = (f1, f21);
-            let (order, order_inverse) = self.order.split_at_mut(w);
-            lu_in_place(f11.rb_mut(), order, &mut order_inverse[..w], Par::Seq, MemStack::new(&mut self.stack), Default::default());
-            self.pivots[self.begin[s]..self.begin[s + 1]].copy_from_slice(order);
-            for column in rest.chunks_exact_mut(m) {
-                self.swap[..w].copy_from_slice(&column[..w]);
-                for (x, &p) in column.iter_mut().zip(order.iter()) {
-                    *x = self.swap[p];
-                }
+            at += relative.len().pow(2);
+        }
+        stack.truncate(start);
+        // F₁₁ = Pᵀ L₁₁ U₁₁, pivoting among the supernode's own rows only; U₁₂ = L₁₁⁻¹ P F₁₂,
+        // L₂₁ = F₂₁ U₁₁⁻¹ and the contribution F₂₂ − L₂₁ U₁₂ for the parent.
+        let (f1, f21) = MatMut::from_column_major_slice_with_stride_mut(panel, m, w, m).split_at_row_mut(w);
+        let (mut f11, mut f21) = (f1, f21);
+        let (order, order_inverse) = workspace.order.split_at_mut(w);
+        lu_in_place(f11.rb_mut(), order, &mut order_inverse[..w], Par::Seq, MemStack::new(&mut workspace.stack), Default::default());
+        pivots.copy_from_slice(order);
+        for column in rest.chunks_exact_mut(m) {
+            workspace.swap[..w].copy_from_slice(&column[..w]);
+            for (x, &p) in column.iter_mut().zip(order.iter()) {
+                *x = workspace.swap[p];
             }
-            let (mut f12, f22) = MatMut::from_column_major_slice_with_stride_mut(rest, m, r, m).split_at_row_mut(w);
-            solve_unit_lower_triangular_in_place(f11.rb(), f12.rb_mut(), Par::Seq);
-            solve_lower_triangular_in_place(f11.rb().transpose(), f21.rb_mut().transpose_mut(), Par::Seq);
-            matmul(f22, Accum::Add, f21.rb(), f12.rb(), -1.0, Par::Seq);
-            for (i, row) in upper.chunks_exact_mut(r.max(1)).enumerate().take(w) {
-                for (k, u) in row.iter_mut().enumerate() {
-                    *u = rest[i + k * m];
-                }
+        }
+        let (mut f12, f22) = MatMut::from_column_major_slice_with_stride_mut(rest, m, r, m).split_at_row_mut(w);
+        solve_unit_lower_triangular_in_place(f11.rb(), f12.rb_mut(), Par::Seq);
+        solve_lower_triangular_in_place(f11.rb().transpose(), f21.rb_mut().transpose_mut(), Par::Seq);
+        matmul(f22, Accum::Add, f21.rb(), f12.rb(), -1.0, Par::Seq);
+        for (i, row) in upper.chunks_exact_mut(r.max(1)).enumerate().take(w) {
+            for (k, u) in row.iter_mut().enumerate() {
+                *u = rest[i + k * m];
             }
-            for column in rest.chunks_exact(m) {
-                self.pending.extend_from_slice(&column[w..]);
-            }
+        }
+        for column in rest.chunks_exact(m) {
+            stack.extend_from_slice(&column[w..]);
         }
     }
 
@@ -514,6 +654,14 @@ impl BlockLu {
         for (k, &old) in self.perm.iter().enumerate() {
             y[old] = x[k];
         }
+    }
+
+    /// Flops of the supernodes of `task` and of its longest chain of dependent work (the time
+    /// on unlimited threads).
+    #[cfg(test)]
+    fn work_and_span(&self, task: &Task) -> (f64, f64) {
+        let own: f64 = task.range.clone().map(|s| Plan::flops((self.ptr[s + 1] - self.ptr[s], self.begin[s + 1] - self.begin[s]))).sum();
+        task.parts.iter().map(|p| self.work_and_span(p)).fold((own, own), |(w, s), (pw, ps)| (w + pw, s.max(own + ps)))
     }
 
     /// Stored entries of L and U.
@@ -582,6 +730,29 @@ mod tests {
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert!(bits(&system.values) == bits(&serial.values) && bits(&system.residual) == bits(&serial.residual), "{count} parts");
         }
+    }
+
+    /// The factorisation split into parallel tasks gives the factors of the serial postorder
+    /// loop, bit for bit.
+    #[test]
+    fn parallel_factorisation_is_the_serial_one() {
+        let system = jacobian(40, false);
+        let mut lu = BlockLu::new(&system.pattern).unwrap();
+        assert!(lu.plan.parts.len() + lu.plan.parts.iter().map(|p| p.parts.len()).sum::<usize>() >= 2, "no parallel parts");
+        lu.factorise(&system.values);
+        let parallel: Vec<u64> = lu.values.iter().map(|v| v.to_bits()).collect();
+        let n = lu.begin.len() - 1;
+        let shapes: Vec<(usize, usize)> = (0..n).map(|s| (lu.ptr[s + 1] - lu.ptr[s], lu.begin[s + 1] - lu.begin[s])).collect();
+        let mut parents = vec![None; n];
+        for s in 0..n {
+            for &c in &lu.children[lu.child_ptr[s]..lu.child_ptr[s + 1]] {
+                parents[c] = Some(s);
+            }
+        }
+        lu.plan = Plan::new(&shapes, &parents, &lu.child_ptr, &lu.children).leaf(0..n);
+        lu.values.fill(0.0);
+        lu.factorise(&system.values);
+        assert!(lu.values.iter().zip(&parallel).all(|(v, &p)| v.to_bits() == p));
     }
 
     /// The block LU solves cavity- and tank-like Jacobians to round-off, with whole nodes in
@@ -655,7 +826,7 @@ mod tests {
                     lu.solve(&mut x, &mut work);
                     best[1] = best[1].min(ms(t));
                 }
-                eprintln!("  block LU  symbolic {symbolic_ms:7.1} ms, numeric {:7.2} ms, solve {:6.2} ms, residual {:.0e}, L+U {} entries", best[0], best[1], relative_residual(&mut system, &x), lu.fill());
+                eprintln!("  block LU  symbolic {symbolic_ms:7.1} ms, numeric {:7.2} ms, solve {:6.2} ms, residual {:.0e}, L+U {} entries, {:.0} Mflop, {:.0} on the critical path", best[0], best[1], relative_residual(&mut system, &x), lu.fill(), 1e-6 * lu.work_and_span(&lu.plan).0, 1e-6 * lu.work_and_span(&lu.plan).1);
             }
         }
     }
