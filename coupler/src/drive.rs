@@ -237,7 +237,11 @@ impl Driver<'_> {
                 next_frame += c.output_interval;
             }
             let sent = Instant::now();
-            self.send(command)?;
+            // The command goes out first: the previous step's chunk is compressed and written
+            // while the solvers work on this step, and this step's chunk starts with the command.
+            self.link.send_command(command)?;
+            self.end_step()?;
+            self.record(|r| r.record_command(&command, now_ns()))?;
             if self.scene.is_immersed() {
                 self.final_forces()?;
             }
@@ -248,16 +252,22 @@ impl Driver<'_> {
             outcome.substeps += u64::from(state.substeps);
             outcome.unconverged_substeps += u64::from(state.unconverged);
             self.step += 1;
-            if let Some(r) = self.recorder.as_mut() {
-                r.end_step()?;
-            }
             crate::progress::update(&bar, state.time, self.step, started, state.kinetic_energy);
         };
         bar.finish_and_clear();
+        self.end_step()?;
         outcome.status = status.into();
         outcome.steps = self.step;
         outcome.time = state.time;
         Ok(outcome)
+    }
+
+    /// Closes the recorded step: its messages are on disk as complete chunks.
+    fn end_step(&mut self) -> Result<(), CoupleError> {
+        match self.recorder.as_mut() {
+            Some(r) => Ok(r.end_step()?),
+            None => Ok(()),
+        }
     }
 
     fn command(&self, kind: u32, time: f64) -> Command {
