@@ -1,6 +1,7 @@
 //! Fluid benchmark: assembly, LU factorisation and solve time of one Newton step versus the
 //! number of nodes, and the Re = 100 cavity to steady state. Writes JSON to
-//! `target/bench/fluid.json` (or the path in GRAINFLOW_BENCH_OUT). `--quick`: up to 30k nodes.
+//! `target/bench/fluid.json` (or the path in GRAINFLOW_BENCH_OUT). `--quick`: up to 30k nodes;
+//! `--sides 99,172`: only these n × n meshes.
 
 use fluid::boundary::{BoundaryCondition, Condition};
 use fluid::element::Physics;
@@ -22,7 +23,13 @@ fn cavity(n: usize, re: f64, iterations: usize) -> Fluid {
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick") || std::env::var("GRAINFLOW_BENCH_QUICK").is_ok();
-    let sides: &[usize] = if quick { &[31, 54, 99, 172] } else { &[31, 54, 99, 172, 315, 446] };
+    let args: Vec<String> = std::env::args().collect();
+    let chosen: Option<Vec<usize>> = args.iter().position(|a| a == "--sides").map(|k| args[k + 1].split(',').map(|v| v.parse().expect("--sides: comma-separated mesh sides")).collect());
+    let sides: &[usize] = match &chosen {
+        Some(sides) => sides,
+        None if quick => &[31, 54, 99, 172],
+        None => &[31, 54, 99, 172, 315, 446],
+    };
     let mut points = Vec::new();
     for &n in sides {
         let mut f = cavity(n, 100.0, 1);
