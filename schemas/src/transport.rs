@@ -310,19 +310,19 @@ fn send_slice<H: std::fmt::Debug + ZeroCopySend + Copy + Default, T: std::fmt::D
 }
 
 /// A thread that wakes the coupler every [`HEARTBEAT`] for the whole session (computing or
-/// waiting), so that a
-/// frozen or killed process is told from a slow step (docs/protocol.md, "Liveness"). It has its
-/// own node: iceoryx2 ports stay on the thread that made them.
+/// waiting), so that a frozen or killed process is told from a slow step (docs/protocol.md,
+/// "Liveness"). It has its own node: iceoryx2 ports stay on the thread that made them. Dropping it
+/// stops the thread at once (it waits on a channel, not in a sleep), so a solver's exit is not
+/// delayed by up to a heartbeat period.
 pub struct Heartbeat {
-    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    stop: Option<std::sync::mpsc::Sender<()>>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Heartbeat {
     pub fn start(run: &str, role: Role) -> Result<Self, TransportError> {
         let (tx, rx) = std::sync::mpsc::channel();
-        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let flag = stop.clone();
+        let (stop, stopped) = std::sync::mpsc::channel::<()>();
         let run = run.to_owned();
         let thread = std::thread::spawn(move || {
             let setup = || -> Result<_, TransportError> {
@@ -338,21 +338,24 @@ impl Heartbeat {
                 }
                 Ok((_node, _service, notifier)) => {
                     let _ = tx.send(Ok(()));
-                    while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+                    // Beat until the owner drops its sender: recv_timeout then returns at once.
+                    loop {
                         let _ = notifier.notify_with_custom_event_id(EventId::new(HEARTBEAT_EVENT + role as usize));
-                        std::thread::sleep(HEARTBEAT);
+                        if !matches!(stopped.recv_timeout(HEARTBEAT), Err(std::sync::mpsc::RecvTimeoutError::Timeout)) {
+                            break;
+                        }
                     }
                 }
             }
         });
         rx.recv().map_err(fail("heartbeat thread"))??;
-        Ok(Self { stop, thread: Some(thread) })
+        Ok(Self { stop: Some(stop), thread: Some(thread) })
     }
 }
 
 impl Drop for Heartbeat {
     fn drop(&mut self) {
-        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        drop(self.stop.take());
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
