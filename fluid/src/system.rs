@@ -276,6 +276,10 @@ struct BlockLu {
     child_ptr: Vec<usize>,
     children: Vec<usize>,
     relative: Vec<usize>,
+    /// The same map as runs of consecutive rows, `runs[run_ptr[c]..run_ptr[c + 1]]` for child c
+    /// (the extend-add adds whole runs, which vectorises).
+    runs: Vec<Run>,
+    run_ptr: Vec<usize>,
     /// Per supernode, (index in A's values, position in its column-major front).
     entry_ptr: Vec<usize>,
     entries: Vec<(usize, usize)>,
@@ -288,6 +292,15 @@ struct BlockLu {
     pending: Vec<f64>,
     /// How the numeric factorisation is split between threads.
     plan: Task,
+}
+
+/// Rows `from..from + len` below a child's own columns go to rows `to..to + len` of its
+/// parent's front.
+#[derive(Clone, Copy)]
+struct Run {
+    from: usize,
+    to: usize,
+    len: usize,
 }
 
 /// The elimination tree of the supernodes, to split the factorisation into [`Task`]s.
@@ -446,6 +459,18 @@ impl BlockLu {
                 }
             }
         }
+        let (mut runs, mut run_ptr): (Vec<Run>, _) = (Vec::new(), vec![0]);
+        for s in 0..n_super {
+            let below = &relative[ptr[s] + width(s)..ptr[s + 1]];
+            let first = runs.len();
+            for (k, &to) in below.iter().enumerate() {
+                match runs[first..].last_mut() {
+                    Some(run) if run.to + run.len == to && run.from + run.len == k => run.len += 1,
+                    _ => runs.push(Run { from: k, to, len: 1 }),
+                }
+            }
+            run_ptr.push(runs.len());
+        }
         // The multifrontal stack needs each supernode's children on top of it: a postorder.
         let mut stack = Vec::new();
         for s in 0..n_super {
@@ -499,6 +524,8 @@ impl BlockLu {
             child_ptr,
             children,
             relative,
+            runs,
+            run_ptr,
         })
     }
 
@@ -563,10 +590,13 @@ impl BlockLu {
         let start = at;
         for &c in children {
             let relative = below(c);
+            let runs = &self.runs[self.run_ptr[c]..self.run_ptr[c + 1]];
             for (&rj, column) in relative.iter().zip(stack[at..].chunks_exact(relative.len())) {
                 let target = if rj < w { &mut panel[rj * m..][..m] } else { &mut rest[(rj - w) * m..][..m] };
-                for (&ri, &v) in relative.iter().zip(column) {
-                    target[ri] += v;
+                for run in runs {
+                    for (t, &v) in target[run.to..run.to + run.len].iter_mut().zip(&column[run.from..run.from + run.len]) {
+                        *t += v;
+                    }
                 }
             }
             at += relative.len().pow(2);
