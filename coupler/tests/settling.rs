@@ -47,7 +47,7 @@ struct Sample {
 fn sample(c: &Coupled) -> Sample {
     let f = c.fluid.as_ref().unwrap();
     let d = &c.disks[0];
-    let at = fluid_at(&f.fluid, &f.coupling.locator().locate(d.position).unwrap());
+    let at = fluid_at(&f.fluid, &f.coupling.locator().locate(d.position).unwrap(), &f.fluid.phi);
     let law = DragLaw { rho: f.fluid.physics.rho, eta: f.fluid.physics.eta, exponent: f.coupling.settings.drag_exponent };
     let (g, m, p) = (f.fluid.physics.gravity, 1.0 / d.inverse_mass, c.forces[0].pressure);
     let weight = (m * g[0] + p[0]).hypot(m * g[1] + p[1]);

@@ -36,8 +36,10 @@ pub struct FluidAt {
 }
 
 /// Samples `fluid` at `location` (P1 interpolation and gradient on the containing triangle;
-/// ∇N_k = (y_{k+1} − y_{k+2}, x_{k+2} − x_{k+1}) / (2A)).
-pub fn fluid_at(fluid: &Fluid, location: &Location) -> FluidAt {
+/// ∇N_k = (y_{k+1} − y_{k+2}, x_{k+2} − x_{k+1}) / (2A)), with `phi` the nodal porosity of the
+/// fluid's current velocity: φⁿ (`fluid.phi_old`) before a step, whose velocity is still vⁿ, and
+/// φⁿ⁺¹ (`fluid.phi`) after it.
+pub fn fluid_at(fluid: &Fluid, location: &Location, phi: &[f64]) -> FluidAt {
     let nodes = fluid.mesh.triangles[location.triangle].map(|n| n as usize);
     let corners = nodes.map(|n| fluid.mesh.nodes[n]);
     let twice_area = 2.0 * fluid.mesh.area(location.triangle);
@@ -46,7 +48,7 @@ pub fn fluid_at(fluid: &Fluid, location: &Location) -> FluidAt {
     for k in 0..3 {
         let (n, next, last) = (nodes[k], corners[(k + 1) % 3], corners[(k + 2) % 3]);
         let grad = [(next[1] - last[1]) / twice_area, (last[0] - next[0]) / twice_area];
-        let phi = fluid.phi[n];
+        let phi = phi[n];
         at.porosity += l[k] * phi;
         for c in 0..2 {
             at.velocity[c] += l[k] * fluid.x[dof(n, c)] / phi;

@@ -117,15 +117,15 @@ impl Coupling {
         result
     }
 
-    /// Before a fluid step of `dt`: the implicit drag of every disk ([`forces::implicit_drag`])
-    /// from the fluid at the step's start, into `fluid.force` and `fluid.friction`
+    /// Before a fluid step of `dt`, with the step's porosity set: the implicit drag of every disk
+    /// ([`forces::implicit_drag`]) from the fluid at the step's start (vⁿ, φⁿ), into `fluid.force` and `fluid.friction`
     /// ([`forces::drag_on_fluid`]). [`Coupling::forces_on`] after the step uses it.
     pub fn prepare_drag(&mut self, fluid: &mut Fluid, disks: &[DiskState], dt: f64) -> Result<(), CouplingError> {
         self.spread(&fluid.mesh, disks)?;
         let law = DragLaw { rho: fluid.physics.rho, eta: fluid.physics.eta, exponent: self.settings.drag_exponent };
         self.drags.clear();
         for (disk, location) in disks.iter().zip(&self.locations) {
-            let at = forces::fluid_at(fluid, location);
+            let at = forces::fluid_at(fluid, location, &fluid.phi_old);
             self.drags.push(forces::implicit_drag(disk, &at, &law, fluid.physics.gravity, dt));
         }
         forces::drag_on_fluid(&self.kernel, &self.drags, &self.nodal_area, &mut fluid.force, &mut fluid.friction);
@@ -141,7 +141,7 @@ impl Coupling {
         let law = DragLaw { rho: fluid.physics.rho, eta: fluid.physics.eta, exponent: self.settings.drag_exponent };
         let mut report = ForceReport::default();
         for (p, (disk, location)) in disks.iter().zip(&self.locations).enumerate() {
-            let at = forces::fluid_at(fluid, location);
+            let at = forces::fluid_at(fluid, location, &fluid.phi);
             let u_f = forces::kernel_velocity(fluid, self.kernel.weights(p));
             let d = &self.drags[p];
             let force = DiskForce { drag: std::array::from_fn(|c| -d.gamma_eff * (d.target[c] - u_f[c])), pressure: at.pressure_gradient.map(|g| -disk.volume * g) };
