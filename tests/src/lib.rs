@@ -179,6 +179,15 @@ where
     I: IntoIterator<Item = S>,
     S: AsRef<OsStr>,
 {
+    run_command_within(program, args, cwd, RUN_TIME_LIMIT)
+}
+
+/// [`run_command`] with the time limit `limit` (long validations).
+pub fn run_command_within<I, S>(program: &Path, args: I, cwd: Option<&Path>, limit: Duration) -> RunOutput
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<OsStr>,
+{
     let mut command = Command::new(program);
     command.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
     if let Some(dir) = cwd {
@@ -199,10 +208,10 @@ where
         if let Some(status) = child.try_wait().expect("can wait on the child") {
             break status;
         }
-        if start.elapsed() > RUN_TIME_LIMIT {
+        if start.elapsed() > limit {
             let _ = child.kill();
             let _ = child.wait();
-            panic!("{} did not finish within {RUN_TIME_LIMIT:?}", program.display());
+            panic!("{} did not finish within {limit:?}", program.display());
         }
         std::thread::sleep(Duration::from_millis(5));
     };

@@ -2,7 +2,7 @@
 //! the same states as the solvers linked in one process, a killed solver detected within a
 //! second with every file valid and nothing left behind, and two runs at once.
 
-use integration::{binary, examples, settling_scene, run_command, TempDir};
+use integration::{binary, examples, run_command, run_command_within, settling_scene, TempDir, RUN_TIME_LIMIT};
 use schemas::protocol::{DiskState, PHASE_FINAL};
 use schemas::record::{Log, Message};
 use schemas::session::alive;
@@ -188,6 +188,26 @@ fn a_dry_scene_starts_no_fluid_process() {
     assert!(summary["R_star"].as_f64().is_some());
 }
 
+/// Runs `scene` (an example) with `--compare-dry` and checks that it is stable: at rest, every
+/// fluid step and granular sub-step converged, the dry comparison in the summary and on stdout.
+/// Returns the summary and R* immersed and dry; fails if the run takes longer than `limit`.
+fn immersed_and_dry(scene: &str, limit: Duration) -> (serde_json::Value, f64, f64) {
+    let dir = TempDir::new(&format!("coupled-{scene}"));
+    let out = dir.join("out");
+    let run = run_command_within(&binary("coupler"), [Path::new("run"), &examples().join(scene), Path::new("--out"), &out, Path::new("--quiet"), Path::new("--compare-dry")], None, limit);
+    run.assert_success().assert_no_panic();
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["status"], "rest", "{summary}");
+    assert_eq!(summary["fluid"]["unconverged_steps"], 0);
+    assert_eq!(summary["coupling"]["unconverged_substeps"], 0);
+    let (wet, dry) = (summary["R_star"].as_f64().unwrap(), summary["dry"]["R_star"].as_f64().unwrap());
+    assert!(wet > 0.0 && dry > 0.0);
+    assert!((summary["dry"]["ratio"].as_f64().unwrap() - wet / dry).abs() < 1e-12);
+    assert!(run.stdout.contains("immersed / dry"), "{}", run.stdout);
+    eprintln!("{scene}: R* immersed {wet:.3}, dry {dry:.3}");
+    (summary, wet, dry)
+}
+
 #[test]
 fn an_immersed_column_collapses_stably_and_is_compared_with_its_dry_run() {
     // examples/coupled_reference.toml: a 5 cm column at A = 1 under water. Stable: the run ends
@@ -196,21 +216,8 @@ fn an_immersed_column_collapses_stably_and_is_compared_with_its_dry_run() {
     // summary carries the dry run of the same grains and the ratio of the two mobilities. (The
     // study reports lower mobility under water; this single small column is no sweep, so the
     // ratio is reported, not asserted.)
-    let dir = TempDir::new("coupled-column");
-    let out = dir.join("out");
-    let scene = examples().join("coupled_reference.toml");
-    let run = run_command(&binary("coupler"), [Path::new("run"), &scene, Path::new("--out"), &out, Path::new("--quiet"), Path::new("--compare-dry")], None);
-    run.assert_success().assert_no_panic();
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary["status"], "rest", "{summary}");
+    let (summary, _, _) = immersed_and_dry("coupled_reference.toml", RUN_TIME_LIMIT);
     assert!(summary["simulated_time"].as_f64().unwrap() < 2.0);
-    assert_eq!(summary["fluid"]["unconverged_steps"], 0);
-    assert_eq!(summary["coupling"]["unconverged_substeps"], 0);
-    let (wet, dry) = (summary["R_star"].as_f64().unwrap(), summary["dry"]["R_star"].as_f64().unwrap());
-    assert!(wet > 0.0 && dry > 0.0);
-    assert!((summary["dry"]["ratio"].as_f64().unwrap() - wet / dry).abs() < 1e-12);
-    assert!(run.stdout.contains("immersed / dry"), "{}", run.stdout);
-    eprintln!("R* immersed {wet:.3}, dry {dry:.3}");
 }
 
 #[test]
@@ -220,18 +227,9 @@ fn the_study_column_at_aspect_ratio_2_collapses_stably_under_water() {
     // water tank. Stable: at rest before the 5 s limit, every fluid step and granular sub-step
     // converged (before the open surface's backflow stabilisation, this run blew up at t ≈ 0.68 s).
     // Mobility lower under water than in air for the same packing: the study's finding for tall
-    // columns. One realisation, deterministic (same seed, same packing for both runs); measured
-    // R* 2.23 against 2.42, a margin of 8 %.
-    let dir = TempDir::new("coupled-study-a2");
-    let out = dir.join("out");
-    let scene = examples().join("immersed_column.toml");
-    let run = run_command(&binary("coupler"), [Path::new("run"), &scene, Path::new("--out"), &out, Path::new("--quiet"), Path::new("--compare-dry")], None);
-    run.assert_success().assert_no_panic();
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary["status"], "rest", "{summary}");
-    assert_eq!(summary["fluid"]["unconverged_steps"], 0);
-    assert_eq!(summary["coupling"]["unconverged_substeps"], 0);
-    let (wet, dry) = (summary["R_star"].as_f64().unwrap(), summary["dry"]["R_star"].as_f64().unwrap());
-    eprintln!("A = 2: R* immersed {wet:.3}, dry {dry:.3}");
+    // columns. One realisation, deterministic (same seed, same prepared column for both runs);
+    // measured R* 2.55 against 3.23, a margin of 21 %.
+    // The limit allows for a loaded machine: the run takes about 6 minutes alone on 2 cores.
+    let (_, wet, dry) = immersed_and_dry("immersed_column.toml", Duration::from_secs(1800));
     assert!(wet < dry, "R* immersed {wet} is not below dry {dry}");
 }
