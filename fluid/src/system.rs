@@ -30,6 +30,11 @@ pub enum LinearError {
     Factorisation(String),
 }
 
+/// Smallest share of the assembly worth a part: below it, the elements evaluated twice on the
+/// borders between parts (one row of elements per border on a structured mesh, 22 % of a 1k-node
+/// cavity's elements in 8 parts) and the hand-over to the pool cost more than they save.
+const ELEMENTS_PER_PART: usize = 2000;
+
 /// The nodes `nodes` (a range of node numbers) and, in increasing order, every element with a
 /// node among them: one thread's share of the assembly.
 struct Part {
@@ -46,8 +51,9 @@ pub struct System {
     /// Per element, position in `values` of local (row a, column b), row-major.
     slots: Vec<[u32; DOFS * DOFS]>,
     diagonal: Vec<u32>,
-    /// The assembly's parts, four per thread of rayon's pool (one if it has one thread):
-    /// consecutive node ranges with about as many elements each.
+    /// The assembly's parts, four per thread of rayon's pool (one if it has one thread), of at
+    /// least [`ELEMENTS_PER_PART`] elements: consecutive node ranges with about as many
+    /// elements each.
     parts: Vec<Part>,
     /// ∫ N_n dΩ per node (m²).
     pub lumped_area: Vec<f64>,
@@ -100,7 +106,7 @@ impl System {
             .collect();
         let diagonal = (0..n_dofs).map(|i| position(i, i)).collect();
         let threads = rayon::current_num_threads();
-        let parts = partition(mesh, if threads > 1 { 4 * threads } else { 1 });
+        let parts = partition(mesh, if threads > 1 { (4 * threads).min(mesh.triangles.len() / ELEMENTS_PER_PART).max(1) } else { 1 });
         let mut lumped_area = vec![0.0; n_nodes];
         for (e, t) in mesh.triangles.iter().enumerate() {
             for &n in t {
