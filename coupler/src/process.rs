@@ -13,6 +13,9 @@ use std::time::{Duration, Instant};
 /// as hung.
 pub const SILENCE: Duration = Duration::from_millis(900);
 
+/// How long a child that looks dead may take to become reapable (see [`Solver::reap_within`]).
+const REAP_GRACE: Duration = Duration::from_millis(200);
+
 /// One solver of the run.
 pub struct Solver {
     pub role: Role,
@@ -65,28 +68,38 @@ impl Solver {
         }
         if let Some(pid) = self.pid {
             if !alive(pid) {
-                return Some(Gone::Vanished);
+                return Some(self.reap_within(REAP_GRACE).map_or(Gone::Vanished, Gone::Exited));
             }
         }
         let quiet = self.last_heard.elapsed();
         (watch_silence && quiet > SILENCE).then_some(Gone::Silent(quiet))
     }
 
-    /// Waits up to `grace` for the process to exit on its own, then kills it; always reaps a
-    /// child, so that no zombie or orphan is left.
-    pub fn stop(&mut self, grace: Duration) -> Option<String> {
+    /// The exit status of a launched child that can be reaped within `grace`. A multi-threaded
+    /// process whose main thread has exited shows as a zombie while its other threads still wind
+    /// down, and only then can it be reaped: waiting for that reports its exit code rather than
+    /// "gone". A stopped process, or one started by hand, gives `None`.
+    fn reap_within(&mut self, grace: Duration) -> Option<String> {
         let child = self.child.as_mut()?;
         let deadline = Instant::now() + grace;
         loop {
             match child.try_wait() {
                 Ok(Some(status)) => return Some(describe(status)),
-                Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(10)),
-                _ => {
-                    let _ = child.kill();
-                    return child.wait().ok().map(|s| format!("killed after {grace:?}: {}", describe(s)));
-                }
+                Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(5)),
+                _ => return None,
             }
         }
+    }
+
+    /// Waits up to `grace` for the process to exit on its own, then kills it; always reaps a
+    /// child, so that no zombie or orphan is left.
+    pub fn stop(&mut self, grace: Duration) -> Option<String> {
+        if let Some(status) = self.reap_within(grace) {
+            return Some(status);
+        }
+        let child = self.child.as_mut()?;
+        let _ = child.kill();
+        child.wait().ok().map(|s| format!("killed after {grace:?}: {}", describe(s)))
     }
 }
 
