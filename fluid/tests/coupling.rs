@@ -233,7 +233,9 @@ fn a_grain_of_the_fluids_density_neither_rises_nor_sinks() {
     for method in [PorosityMethod::Lumped, PorosityMethod::Exact] {
         let mut coupling = Coupling::new(&fluid.mesh, settings(method, 0.2));
         let mut forces = vec![DiskForce::default(); disks.len()];
-        coupling.porosity_from(&mut fluid, &disks).unwrap();
+        let mut phi = vec![1.0; fluid.mesh.nodes.len()];
+        coupling.porosity(&fluid.mesh, &disks, &mut phi).unwrap();
+        fluid.set_porosity(&phi).unwrap();
         drag_and_forces(&mut coupling, &mut fluid, &disks, 1e-2, &mut forces).unwrap();
         for (d, f) in disks.iter().zip(&forces) {
             let weight = [G[0] / d.inverse_mass, G[1] / d.inverse_mass];
@@ -322,12 +324,13 @@ fn bad_disks_are_named() {
     let mut coupling = Coupling::new(&fluid.mesh, CouplingSettings::default());
     let good = disk([0.5, 0.5], 0.01, 2500.0, 1.0);
     let outside = disk([1.5, 0.5], 0.01, 2500.0, 1.0);
-    let err = coupling.porosity_from(&mut fluid, &[good, outside]).unwrap_err();
+    let mut phi = vec![1.0; fluid.mesh.nodes.len()];
+    let err = coupling.porosity(&fluid.mesh, &[good, outside], &mut phi).unwrap_err();
     assert!(matches!(err, CouplingError::Outside { disk: 1, .. }), "{err}");
     assert!(err.to_string().contains("disk 1") && err.to_string().contains("(1.5, 0.5)"), "{err}");
     let mut broken = good;
     broken.volume = -1.0;
-    let err = coupling.porosity_from(&mut fluid, &[good, good, broken]).unwrap_err();
+    let err = coupling.porosity(&fluid.mesh, &[good, good, broken], &mut phi).unwrap_err();
     assert!(err.to_string().starts_with("disk 2: volume is -1"), "{err}");
     broken = good;
     broken.velocity[1] = f64::NAN;

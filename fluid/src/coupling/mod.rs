@@ -1,11 +1,12 @@
 //! The fluid side of the fluid–grain coupling (DESIGN.md §3–4), as a library for the fluid's
 //! co-simulation adapter: porosity on the mesh from the disks and their implicit drag on the
-//! fluid before a fluid step ([`Coupling::porosity_from`], [`Coupling::prepare_drag`]), and
+//! fluid before a fluid step ([`Coupling::porosity`], [`Coupling::prepare_drag`]), and
 //! after it the force on every disk ([`Coupling::forces_on`]). No transport here: the adapter
 //! moves [`DiskState`]s in and [`DiskForce`]s out.
 //!
-//! Order of one coupled step on the fluid side: `porosity_from(disks)` →
-//! `prepare_drag(disks, dt)` → `fluid.advance(dt)` → `forces_on(disks)` (see [`step`]).
+//! Order of one coupled step on the fluid side: `porosity(disks)` into the fluid's φ (with φⁿ of
+//! the real grains kept as its φ_old) → `prepare_drag(disks, dt)` → `fluid.advance(dt)` →
+//! `forces_on(disks)`; [`step::CoupledFluid`] does exactly this, predictor–corrector included.
 
 pub mod drag;
 pub mod forces;
@@ -71,7 +72,6 @@ pub struct Coupling {
     nodal_area: Vec<f64>,
     locations: Vec<Location>,
     kernel: Kernel,
-    phi: Vec<f64>,
     /// The disks' implicit drag of the current step.
     drags: Vec<forces::ImplicitDrag>,
     /// Centre, radius and volume of the disks `locations` and `kernel` were built for.
@@ -87,7 +87,7 @@ impl Coupling {
                 nodal_area[n as usize] += mesh.area(e) / 3.0;
             }
         }
-        Self { settings, locator: Locator::new(mesh), nodal_area, locations: Vec::new(), kernel: Kernel::default(), phi: vec![1.0; mesh.nodes.len()], drags: Vec::new(), spread_geometry: Vec::new() }
+        Self { settings, locator: Locator::new(mesh), nodal_area, locations: Vec::new(), kernel: Kernel::default(), drags: Vec::new(), spread_geometry: Vec::new() }
     }
 
     pub fn locator(&self) -> &Locator {
@@ -103,18 +103,6 @@ impl Coupling {
     pub fn porosity(&mut self, mesh: &Mesh, disks: &[DiskState], phi: &mut [f64]) -> Result<PorosityReport, CouplingError> {
         self.spread(mesh, disks)?;
         Ok(porosity::nodal_porosity(&self.kernel, disks, &self.nodal_area, self.settings.min_porosity, phi))
-    }
-
-    /// Before a fluid step: the porosity of `disks` becomes the fluid's φ for the step (the
-    /// current one becomes φⁿ, [`Fluid::set_porosity`]).
-    pub fn porosity_from(&mut self, fluid: &mut Fluid, disks: &[DiskState]) -> Result<PorosityReport, CouplingError> {
-        let mut phi = std::mem::take(&mut self.phi);
-        let result = self.porosity(&fluid.mesh, disks, &mut phi).and_then(|report| {
-            fluid.set_porosity(&phi)?;
-            Ok(report)
-        });
-        self.phi = phi;
-        result
     }
 
     /// Before a fluid step of `dt`, with the step's porosity set: the implicit drag of every disk
