@@ -240,7 +240,7 @@ impl Driver<'_> {
             // The command goes out first: the previous step's chunk is compressed and written
             // while the solvers work on this step, and this step's chunk starts with the command.
             self.link.send_command(command)?;
-            self.end_step()?;
+            self.record(Recorder::end_step)?;
             self.record(|r| r.record_command(&command, now_ns()))?;
             if self.scene.is_immersed() {
                 self.final_forces()?;
@@ -255,19 +255,11 @@ impl Driver<'_> {
             crate::progress::update(&bar, state.time, self.step, started, state.kinetic_energy);
         };
         bar.finish_and_clear();
-        self.end_step()?;
+        self.record(Recorder::end_step)?;
         outcome.status = status.into();
         outcome.steps = self.step;
         outcome.time = state.time;
         Ok(outcome)
-    }
-
-    /// Closes the recorded step: its messages are on disk as complete chunks.
-    fn end_step(&mut self) -> Result<(), CoupleError> {
-        match self.recorder.as_mut() {
-            Some(r) => Ok(r.end_step()?),
-            None => Ok(()),
-        }
     }
 
     fn command(&self, kind: u32, time: f64) -> Command {
