@@ -76,7 +76,7 @@ pub struct Fluid {
     constraints: Constraints,
     system: System,
     geometry: Vec<([[f64; 2]; 3], f64)>,
-    /// Per triangle, outward normal × length of its edges on open boundaries.
+    /// Per triangle, outward normal × length of its edges on open boundaries, and their backflow β.
     open_edges: Vec<([[f64; 2]; 3], [f64; 3])>,
     /// Unknowns (v_x, v_y, p) per node.
     pub x: Vec<f64>,
