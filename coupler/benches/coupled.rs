@@ -73,7 +73,9 @@ fn main() {
     let scene = CoupledScene::from_text(&text, "bench_coupled").expect("the bench scene is valid");
 
     eprintln!("in one process: {STEPS} coupled steps");
-    let (outcome, coupled) = run_in_process(&scene, &scratch.join("inprocess"), |_| {}).expect("in-process run");
+    let mut contacts = 0usize;
+    let (outcome, coupled) = run_in_process(&scene, &scratch.join("inprocess"), |c| contacts += c.grains.world.contacts.len()).expect("in-process run");
+    let g = coupled.grains.world.stats;
     let s = coupled.stages;
     let steps = outcome.steps as f64;
     let in_process_ms = 1e3 * (s.fluid + s.coupling + s.grains) / steps;
@@ -98,6 +100,20 @@ fn main() {
             "fluid": 1e3 * s.fluid / steps,
             "porosity_and_forces": 1e3 * s.coupling / steps,
             "grains": 1e3 * s.grains / steps,
+            "fluid_split": {
+                "assembly": 1e3 * s.assembly / steps,
+                "factorisation": 1e3 * s.factorisation / steps,
+                "triangular_solves": 1e3 * s.triangular / steps,
+                "newton_iterations_per_solve": s.newton_iterations as f64 / s.fluid_solves as f64,
+            },
+            "grains_split": {
+                "prediction": 1e3 * s.prediction / steps,
+                "substeps_per_step": s.substeps as f64 / steps,
+                "potential_contacts": contacts as f64 / steps,
+                "local_solves_per_contact_and_substep": g.local_solves as f64 / (contacts as f64 / steps) / g.sub_steps as f64,
+                "retried_substeps": g.retries,
+                "unconverged_substeps": g.unconverged,
+            },
         },
         "three_processes_ms_per_step": three_ms,
         "three_process_steps": steps3,

@@ -20,8 +20,30 @@ pub struct StageSeconds {
     pub fluid: f64,
     /// Porosity from the disks and forces on them.
     pub coupling: f64,
-    /// Granular steps, the prediction included.
+    /// Granular steps, the prediction included, and of them the prediction.
     pub grains: f64,
+    pub prediction: f64,
+    /// Of `fluid`: Jacobian and residual assembly, sparse LU, triangular solves.
+    pub assembly: f64,
+    pub factorisation: f64,
+    pub triangular: f64,
+    /// Fluid solves (two per step with the predictor–corrector), their Newton iterations, and
+    /// the granular sub-steps of the final advances (not of the predictions).
+    pub fluid_solves: u64,
+    pub newton_iterations: u64,
+    pub substeps: u64,
+}
+
+impl StageSeconds {
+    fn add_fluid(&mut self, f: &fluid::coupling::step::FluidStep, seconds: f64) {
+        self.coupling += f.coupling_seconds;
+        self.fluid += seconds - f.coupling_seconds;
+        self.assembly += f.report.assembly_seconds;
+        self.factorisation += f.report.factorisation_seconds;
+        self.triangular += f.report.solve_seconds;
+        self.fluid_solves += 1;
+        self.newton_iterations += f.report.newton_iterations as u64;
+    }
 }
 
 /// The two solvers of a scene, side by side.
@@ -33,7 +55,6 @@ pub struct Coupled {
     pub stages: StageSeconds,
     pub steps: u64,
     volume_scale: f64,
-    substeps: u64,
     unconverged: u64,
 }
 
@@ -64,7 +85,7 @@ impl Coupled {
             }
             None => None,
         };
-        Ok(Self { grains, fluid, disks, forces: Vec::new(), stages: StageSeconds::default(), steps: 0, volume_scale, substeps: 0, unconverged: 0 })
+        Ok(Self { grains, fluid, disks, forces: Vec::new(), stages: StageSeconds::default(), steps: 0, volume_scale, unconverged: 0 })
     }
 
     /// One coupled step of `dt`: fluid step and forces f₀; with the predictor–corrector, the
@@ -76,16 +97,16 @@ impl Coupled {
         if let Some(fluid) = self.fluid.as_mut() {
             let started = Instant::now();
             let f = fluid.step(&self.disks, dt, predictor_corrector, &mut self.forces).map_err(coupling)?;
-            self.stages.coupling += f.coupling_seconds;
-            self.stages.fluid += started.elapsed().as_secs_f64() - f.coupling_seconds;
+            self.stages.add_fluid(&f, started.elapsed().as_secs_f64());
             if predictor_corrector {
                 let started = Instant::now();
                 let predicted = self.grains.predict(&self.forces, dt, self.volume_scale)?;
-                self.stages.grains += started.elapsed().as_secs_f64();
+                let seconds = started.elapsed().as_secs_f64();
+                self.stages.grains += seconds;
+                self.stages.prediction += seconds;
                 let started = Instant::now();
                 let f = fluid.correct(&predicted, dt, alpha, &mut self.forces).map_err(coupling)?;
-                self.stages.coupling += f.coupling_seconds;
-                self.stages.fluid += started.elapsed().as_secs_f64() - f.coupling_seconds;
+                self.stages.add_fluid(&f, started.elapsed().as_secs_f64());
             }
             forces = Some(self.forces.as_slice());
         }
@@ -93,7 +114,7 @@ impl Coupled {
         let figures = self.grains.advance_coupled(forces, dt)?;
         self.disks = disk_states(&self.grains.world, self.volume_scale);
         self.stages.grains += started.elapsed().as_secs_f64();
-        self.substeps += u64::from(figures.substeps);
+        self.stages.substeps += u64::from(figures.substeps);
         self.unconverged += u64::from(figures.unconverged);
         self.steps += 1;
         Ok(())
@@ -128,7 +149,7 @@ pub fn run_in_process(scene: &CoupledScene, out: &Path, mut on_step: impl FnMut(
         wall_seconds: started.elapsed().as_secs_f64(),
         fluid_seconds: s.fluid + s.coupling,
         grain_seconds: s.grains,
-        substeps: coupled.substeps,
+        substeps: coupled.stages.substeps,
         unconverged_substeps: coupled.unconverged,
     };
     Ok((outcome, coupled))
