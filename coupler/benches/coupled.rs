@@ -105,6 +105,7 @@ fn main() {
                 "factorisation": 1e3 * s.factorisation / steps,
                 "triangular_solves": 1e3 * s.triangular / steps,
                 "newton_iterations_per_solve": s.newton_iterations as f64 / s.fluid_solves as f64,
+                "jacobians_per_solve": s.jacobians as f64 / s.fluid_solves as f64,
             },
             "grains_split": {
                 "prediction": 1e3 * s.prediction / steps,

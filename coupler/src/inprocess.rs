@@ -27,10 +27,12 @@ pub struct StageSeconds {
     pub assembly: f64,
     pub factorisation: f64,
     pub triangular: f64,
-    /// Fluid solves (two per step with the predictor–corrector), their Newton iterations, and
+    /// Fluid solves (two per step with the predictor–corrector), their Newton iterations and
+    /// fresh Jacobians of them, and
     /// the granular sub-steps of the final advances (not of the predictions).
     pub fluid_solves: u64,
     pub newton_iterations: u64,
+    pub jacobians: u64,
     pub substeps: u64,
 }
 
@@ -43,6 +45,7 @@ impl StageSeconds {
         self.triangular += f.report.solve_seconds;
         self.fluid_solves += 1;
         self.newton_iterations += f.report.newton_iterations as u64;
+        self.jacobians += f.report.jacobians as u64;
     }
 }
 

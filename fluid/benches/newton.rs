@@ -18,7 +18,7 @@ fn cavity(n: usize, re: f64, iterations: usize) -> Fluid {
         BoundaryCondition { boundary: 2, condition: Condition::Velocity([0.0, 0.0]) },
     ];
     let physics = Physics { rho: 1.0, eta: 1.0 / re, gravity: [0.0, 0.0], dt: 0.01, advection: true, solid_pressure: false };
-    Fluid::initialize(rectangle([0.0, 0.0], 1.0, 1.0, n, n), physics, NewtonSettings { max_iterations: iterations, tolerance: 1e-8, absolute: 1e-13 }, &bcs).unwrap()
+    Fluid::initialize(rectangle([0.0, 0.0], 1.0, 1.0, n, n), physics, NewtonSettings { max_iterations: iterations, tolerance: 1e-8, absolute: 1e-13, reuse: None }, &bcs).unwrap()
 }
 
 fn main() {

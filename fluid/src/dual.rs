@@ -1,8 +1,80 @@
 //! Forward-mode automatic differentiation with a fixed number of partial derivatives: the element
-//! residual is written once, evaluated on dual numbers seeded with the element's unknowns, and
-//! yields the exact (consistent) element Jacobian of the Newton method.
+//! residual is written once over [`Scalar`], evaluated on dual numbers seeded with the element's
+//! unknowns it yields the exact (consistent) element Jacobian of the Newton method, and on `f64`
+//! the residual alone, bit for bit the value part of the dual evaluation.
 
 use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub};
+
+/// The arithmetic the element residual is written in: `f64` (values) or [`Dual`] (values and
+/// derivatives). Every operation's value is the same `f64` operation, so both give the same
+/// residual to the last bit (there is no division: its dual form a · (1/b) would round
+/// differently from a / b).
+pub trait Scalar: Copy + Add<Output = Self> + AddAssign + Sub<Output = Self> + Neg<Output = Self> + Mul<Output = Self> + Add<f64, Output = Self> + Mul<f64, Output = Self> {
+    const ZERO: Self;
+    fn constant(value: f64) -> Self;
+    fn value(self) -> f64;
+    fn sqrt(self) -> Self;
+    fn recip(self) -> Self;
+    /// The smaller of two values (the first if they are equal).
+    fn min(self, other: Self) -> Self;
+    fn scale(self, s: f64) -> Self;
+}
+
+impl Scalar for f64 {
+    const ZERO: Self = 0.0;
+    #[inline]
+    fn constant(value: f64) -> Self {
+        value
+    }
+    #[inline]
+    fn value(self) -> f64 {
+        self
+    }
+    #[inline]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline]
+    fn recip(self) -> Self {
+        1.0 / self
+    }
+    #[inline]
+    fn min(self, other: Self) -> Self {
+        if self <= other { self } else { other }
+    }
+    #[inline]
+    fn scale(self, s: f64) -> Self {
+        self * s
+    }
+}
+
+impl<const N: usize> Scalar for Dual<N> {
+    const ZERO: Self = Self::ZERO;
+    #[inline]
+    fn constant(value: f64) -> Self {
+        Self::constant(value)
+    }
+    #[inline]
+    fn value(self) -> f64 {
+        self.value
+    }
+    #[inline]
+    fn sqrt(self) -> Self {
+        Self::sqrt(self)
+    }
+    #[inline]
+    fn recip(self) -> Self {
+        Self::recip(self)
+    }
+    #[inline]
+    fn min(self, other: Self) -> Self {
+        Self::min(self, other)
+    }
+    #[inline]
+    fn scale(self, s: f64) -> Self {
+        Self::scale(self, s)
+    }
+}
 
 /// a + Σ_k ε_k ∂a/∂x_k with ε_j ε_k = 0.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,6 +1,6 @@
 //! Element residual of the stabilised P1–P1 volume-averaged Navier–Stokes equations
-//! (DESIGN.md §3; Coppin et al. 2022 eqs. 1–2), written once on dual numbers so that its
-//! derivatives give the exact element Jacobian.
+//! (DESIGN.md §3; Coppin et al. 2022 eqs. 1–2), written once over [`Scalar`]: on dual numbers
+//! its derivatives give the exact element Jacobian, on `f64` it is the residual alone.
 //!
 //! Unknowns per node: superficial velocity v = φ u (m/s) and pressure p (Pa). With u = v/φ the
 //! interstitial velocity (interpolated from nodal v_i/φ_i), the residuals are, for test functions
@@ -23,7 +23,7 @@
 //! so). The term −β ρ (u·n)₋ v·w removes β ρ |u|²|u·n| there: with β ≥ ½ the boundary adds no
 //! energy. It vanishes on outflow, so fully developed outflow is unchanged.
 
-use crate::dual::Dual;
+use crate::dual::{Dual, Scalar};
 
 /// Unknowns of one element: (v_x, v_y, p) at each of its three nodes, index 3 i + c.
 pub const DOFS: usize = 9;
@@ -77,19 +77,19 @@ pub struct ElementData {
 /// Barycentric coordinates of the 3-point rule exact for quadratics (weights A/3).
 const QUADRATURE: [[f64; 3]; 3] = [[2.0 / 3.0, 1.0 / 6.0, 1.0 / 6.0], [1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0], [1.0 / 6.0, 1.0 / 6.0, 2.0 / 3.0]];
 
-/// The element residual R_e(x) for the element unknowns `x` (dual numbers: the derivatives come
+/// The element residual R_e(x) for the element unknowns `x` (on dual numbers the derivatives come
 /// along).
-pub fn residual(e: &ElementData, k: &Physics, x: &[D; DOFS]) -> [D; DOFS] {
-    let c = D::constant;
+pub fn residual<T: Scalar>(e: &ElementData, k: &Physics, x: &[T; DOFS]) -> [T; DOFS] {
+    let c = T::constant;
     let v = |i: usize, d: usize| x[3 * i + d];
     let p = |i: usize| x[3 * i + 2];
     let inv_dt = if k.dt.is_finite() { 1.0 / k.dt } else { 0.0 };
     let nu = k.eta / k.rho;
     let h = 2.0 * (e.area / std::f64::consts::PI).sqrt();
     // Nodal interstitial velocity u_i = v_i / φ_i; its (constant) gradient and divergence.
-    let u: [[D; 2]; 3] = std::array::from_fn(|i| [v(i, 0) * (1.0 / e.phi[i]), v(i, 1) * (1.0 / e.phi[i])]);
-    let grad_of = |f: &dyn Fn(usize) -> D| -> [D; 2] {
-        let mut g = [D::ZERO; 2];
+    let u: [[T; 2]; 3] = std::array::from_fn(|i| [v(i, 0) * (1.0 / e.phi[i]), v(i, 1) * (1.0 / e.phi[i])]);
+    let grad_of = |f: &dyn Fn(usize) -> T| -> [T; 2] {
+        let mut g = [T::ZERO; 2];
         for i in 0..3 {
             g[0] += f(i) * e.grad[i][0];
             g[1] += f(i) * e.grad[i][1];
@@ -107,11 +107,11 @@ pub fn residual(e: &ElementData, k: &Physics, x: &[D; DOFS]) -> [D; DOFS] {
     let phi_mean = (e.phi[0] + e.phi[1] + e.phi[2]) / 3.0;
     let dphi_dt_mean = (0..3).map(|i| e.phi[i] - e.phi_old[i]).sum::<f64>() / 3.0 * inv_dt;
 
-    let mut r = [D::ZERO; DOFS];
+    let mut r = [T::ZERO; DOFS];
     // Element-constant terms: viscous stress, pressure, LSIC (τ_c at the centroid).
     let u_centroid = [(u[0][0] + u[1][0] + u[2][0]).scale(1.0 / 3.0), (u[0][1] + u[1][1] + u[2][1]).scale(1.0 / 3.0)];
     let speed_c = (u_centroid[0] * u_centroid[0] + u_centroid[1] * u_centroid[1]).sqrt();
-    let tau_c = if k.advection { speed_c.scale(h) * (speed_c.scale(h / (6.0 * nu))).min(c(0.5)) } else { D::ZERO };
+    let tau_c = if k.advection { speed_c.scale(h) * (speed_c.scale(h / (6.0 * nu))).min(c(0.5)) } else { T::ZERO };
     let continuity = div_v + dphi_dt_mean;
     let p_mean = (p(0) + p(1) + p(2)).scale(1.0 / 3.0);
     for i in 0..3 {
@@ -147,7 +147,7 @@ pub fn residual(e: &ElementData, k: &Physics, x: &[D; DOFS]) -> [D; DOFS] {
         // Backflow: −∫_Γ β ρ (u·n)₋ v·w ds, nodal quadrature (L/2 per end node).
         if k.advection && e.backflow[edge] > 0.0 {
             for n in [i, j] {
-                let inflow = (u[n][0] * ln[0] + u[n][1] * ln[1]).min(D::ZERO);
+                let inflow = (u[n][0] * ln[0] + u[n][1] * ln[1]).min(T::ZERO);
                 for a in 0..2 {
                     r[3 * n + a] += (inflow * v(n, a)).scale(-0.5 * e.backflow[edge] * k.rho);
                 }
@@ -157,13 +157,13 @@ pub fn residual(e: &ElementData, k: &Physics, x: &[D; DOFS]) -> [D; DOFS] {
     // Quadrature-point terms.
     for bary in QUADRATURE {
         let w = e.area / 3.0;
-        let interp = |vals: [D; 3]| vals[0] * bary[0] + vals[1] * bary[1] + vals[2] * bary[2];
+        let interp = |vals: [T; 3]| vals[0] * bary[0] + vals[1] * bary[1] + vals[2] * bary[2];
         let interp_f = |vals: [f64; 3]| vals[0] * bary[0] + vals[1] * bary[1] + vals[2] * bary[2];
         let uq = [interp([u[0][0], u[1][0], u[2][0]]), interp([u[0][1], u[1][1], u[2][1]])];
         let vq = [interp([v(0, 0), v(1, 0), v(2, 0)]), interp([v(0, 1), v(1, 1), v(2, 1)])];
         let phi_q = interp_f(e.phi);
         let dphi_dt = (interp_f(e.phi) - interp_f(e.phi_old)) * inv_dt;
-        let mut strong = [D::ZERO; 2];
+        let mut strong = [T::ZERO; 2];
         for a in 0..2 {
             let v_old = interp_f([e.v_old[0][a], e.v_old[1][a], e.v_old[2][a]]);
             let f = interp_f([e.force[0][a], e.force[1][a], e.force[2][a]]);
@@ -185,7 +185,7 @@ pub fn residual(e: &ElementData, k: &Physics, x: &[D; DOFS]) -> [D; DOFS] {
             strong[a] = local + friction + (-viscous) + grad_p[a];
         }
         let speed = (uq[0] * uq[0] + uq[1] * uq[1]).sqrt();
-        let advective = if k.advection { (speed.scale(2.0 / h)) * (speed.scale(2.0 / h)) } else { D::ZERO };
+        let advective = if k.advection { (speed.scale(2.0 / h)) * (speed.scale(2.0 / h)) } else { T::ZERO };
         let tau = (advective + ((2.0 * inv_dt).powi(2) + (4.0 * nu / (h * h)).powi(2))).sqrt().recip();
         for i in 0..3 {
             let gw = e.grad[i];

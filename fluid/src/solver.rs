@@ -1,5 +1,6 @@
 //! The fluid participant: `initialize → advance(dt) → finalize` around backward-Euler steps
-//! solved by Newton's method with the exact Jacobian.
+//! solved by Newton's method with the exact Jacobian, or by modified Newton, which keeps a
+//! factorised Jacobian across iterations and steps while it still contracts the residual.
 
 use crate::boundary::{BoundaryCondition, BoundaryError, Constraints};
 use crate::element::{ElementData, Physics};
@@ -32,17 +33,31 @@ pub struct SteadyOutcome {
 /// Newton iterations per time step: one (the linearised, cheap variant) or until the residual
 /// falls below `tolerance` (relative to the first residual of the step, or absolute below
 /// `absolute`).
+///
+/// `reuse`: modified Newton (Kelley 2003, *Solving nonlinear equations with Newton's method*,
+/// §2.3 "the chord and Shamanskii methods"): an iteration solves with the factorised Jacobian J₀ of
+/// an earlier iterate, x ← x − J₀⁻¹ R(x), costing a residual and two triangular solves instead of
+/// an assembly of J and a factorisation. The iteration converges linearly, with the rate
+/// ‖I − J₀⁻¹J‖, which is small while the state is close to where J₀ was formed (a few time steps
+/// of a slow flow). J is formed afresh at the next iterate when an update with J₀ reduced ‖R‖ by
+/// less than the factor `reuse` (0 < reuse < 1), when a step's Δt differs from J₀'s (the mass
+/// term ρ/Δt is in J), and for a step's first iteration if J₀ is missing; an update with J₀ that
+/// increased ‖R‖ is undone. `None`: a fresh Jacobian every iteration (Newton's method).
+/// Either way the step stops at the same tolerance on the true residual.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NewtonSettings {
     pub max_iterations: usize,
     pub tolerance: f64,
     pub absolute: f64,
+    pub reuse: Option<f64>,
 }
 
 /// What one time step did.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StepReport {
     pub newton_iterations: usize,
+    /// Of them, the iterations that formed and factorised a fresh Jacobian.
+    pub jacobians: usize,
     /// ‖R‖₂ before the first and after the last Newton update.
     pub initial_residual: f64,
     pub final_residual: f64,
@@ -78,6 +93,13 @@ pub struct Fluid {
     geometry: Vec<([[f64; 2]; 3], f64)>,
     /// Per triangle, outward normal × length of its edges on open boundaries, and their backflow β.
     open_edges: Vec<([[f64; 2]; 3], [f64; 3])>,
+    /// Time step of the Jacobian the system holds factorised (`None`: none yet) and whether it
+    /// must be formed afresh at the next iteration (modified Newton). A cache: the converged
+    /// steps agree to the Newton tolerance whichever Jacobian they started with, but not to the
+    /// last bit, so a bit-identical restart from a checkpoint must also restore the state at
+    /// which the kept Jacobian was formed, or checkpoint where it is refreshed.
+    factorised_dt: Option<f64>,
+    refresh: bool,
     /// Unknowns (v_x, v_y, p) per node.
     pub x: Vec<f64>,
     pub phi: Vec<f64>,
@@ -169,7 +191,7 @@ impl Fluid {
                 x[i] = constraints.value[i];
             }
         }
-        Ok(Self { mesh, physics, newton, constraints, system, geometry, open_edges, x, phi: vec![1.0; n], phi_old: vec![1.0; n], force: vec![[0.0; 2]; n], friction: vec![0.0; n], time: 0.0, steps: 0 })
+        Ok(Self { mesh, physics, newton, constraints, system, geometry, open_edges, factorised_dt: None, refresh: true, x, phi: vec![1.0; n], phi_old: vec![1.0; n], force: vec![[0.0; 2]; n], friction: vec![0.0; n], time: 0.0, steps: 0 })
     }
 
     /// Sets the porosity now and at the previous step (a porosity that has not been changing).
@@ -235,12 +257,24 @@ impl Fluid {
             .collect();
         let mut report = StepReport::default();
         let x_start = self.x.clone();
+        self.refresh |= self.factorised_dt != Some(dt);
+        // ‖R‖ before the last update made with a kept Jacobian, and the iterate it started from.
+        let mut kept: Option<(f64, Vec<f64>)> = None;
         loop {
             let start = Instant::now();
-            self.system.assemble(&self.mesh, &data, &physics, &self.x, &self.constraints.fixed, &self.constraints.value);
+            self.system.assemble_residual(&self.mesh, &data, &physics, &self.x, &self.constraints.fixed, &self.constraints.value);
             self.add_traction();
             report.assembly_seconds += start.elapsed().as_secs_f64();
             let norm = l2(&self.system.residual);
+            if let (Some((before, x_before)), Some(reuse)) = (kept.take(), self.newton.reuse) {
+                if norm > before {
+                    // The kept Jacobian made things worse: back to the iterate before it.
+                    self.x = x_before;
+                    self.refresh = true;
+                    continue;
+                }
+                self.refresh |= norm > reuse * before;
+            }
             if report.newton_iterations == 0 {
                 report.initial_residual = norm;
             }
@@ -250,9 +284,20 @@ impl Fluid {
                 report.converged = done;
                 break;
             }
-            let (factorisation, solve) = self.system.solve()?;
-            report.factorisation_seconds += factorisation;
-            report.solve_seconds += solve;
+            if self.refresh {
+                let start = Instant::now();
+                self.system.assemble(&self.mesh, &data, &physics, &self.x, &self.constraints.fixed, &self.constraints.value);
+                self.add_traction();
+                report.assembly_seconds += start.elapsed().as_secs_f64();
+                let (factorisation, solve) = self.system.solve()?;
+                report.factorisation_seconds += factorisation;
+                report.solve_seconds += solve;
+                (self.factorised_dt, self.refresh) = (Some(dt), self.newton.reuse.is_none());
+                report.jacobians += 1;
+            } else {
+                report.solve_seconds += self.system.solve_again();
+                kept = Some((norm, self.x.clone()));
+            }
             for (xi, dx) in self.x.iter_mut().zip(&self.system.residual) {
                 *xi += dx;
             }
@@ -261,6 +306,10 @@ impl Fluid {
             }
             report.newton_iterations += 1;
             if !self.x.iter().all(|v| v.is_finite()) {
+                if let Some((_, x_before)) = kept.take() {
+                    (self.x, self.refresh) = (x_before, true);
+                    continue;
+                }
                 self.x = x_start;
                 return Err(FluidError::NonFinite { time: self.time });
             }

@@ -42,6 +42,13 @@ struct Part {
     elements: Vec<u32>,
 }
 
+/// The factorisation of the last factorised Jacobian: the block LU's numeric factors, or faer's
+/// LU when the block LU was not accurate enough for it.
+enum Factors {
+    Block,
+    Faer(Lu<usize, f64>),
+}
+
 /// Compressed-column pattern, values and the positions each element writes to.
 pub struct System {
     pub n_dofs: usize,
@@ -61,6 +68,8 @@ pub struct System {
     /// symbolic LU for the Jacobians the block LU cannot factorise accurately.
     block_lu: Option<Result<BlockLu, LinearError>>,
     symbolic_lu: Option<SymbolicLu<usize>>,
+    /// Which factors hold the last factorised Jacobian (`None` before the first solve).
+    factors: Option<Factors>,
     /// −R (the right-hand side) and scratch of the solve.
     rhs: Vec<f64>,
     work: Vec<f64>,
@@ -113,7 +122,7 @@ impl System {
                 lumped_area[n as usize] += mesh.area(e) / 3.0;
             }
         }
-        Self { n_dofs, pattern, values: vec![0.0; nnz], residual: vec![0.0; n_dofs], slots, diagonal, parts, lumped_area, block_lu: None, symbolic_lu: None, rhs: vec![0.0; n_dofs], work: vec![0.0; n_dofs] }
+        Self { n_dofs, pattern, values: vec![0.0; nnz], residual: vec![0.0; n_dofs], slots, diagonal, parts, lumped_area, block_lu: None, symbolic_lu: None, factors: None, rhs: vec![0.0; n_dofs], work: vec![0.0; n_dofs] }
     }
 
     pub fn nnz(&self) -> usize {
@@ -171,16 +180,37 @@ impl System {
         }
     }
 
-    /// Solves J Δx = −R in place of the residual (which then holds Δx) with the block LU
-    /// ([`BlockLu`]), or with faer's sparse LU (partial pivoting over all rows) if the block LU's
-    /// residual ‖J Δx + R‖ exceeds 10⁻⁸ ‖R‖. The symbolic factorisations are computed on first
-    /// use and reused afterwards. Returns the seconds spent in the (symbolic and numeric)
+    /// Assembles R(x) alone, from the element residuals on `f64`: bit for bit the residual
+    /// [`System::assemble`] gives at the same state (each row sums its elements in increasing
+    /// order either way). The Jacobian in `values`, and its factors, stay as they were.
+    pub fn assemble_residual(&mut self, mesh: &Mesh, data: &[ElementData], physics: &Physics, x: &[f64], fixed: &[bool], fixed_value: &[f64]) {
+        self.residual.fill(0.0);
+        for (e, t) in mesh.triangles.iter().enumerate() {
+            let xe: [f64; DOFS] = std::array::from_fn(|a| x[dof(t[a / 3] as usize, a % 3)]);
+            let re = crate::element::residual(&data[e], physics, &xe);
+            for (a, r) in re.into_iter().enumerate() {
+                let row = dof(t[a / 3] as usize, a % 3);
+                if !fixed[row] {
+                    self.residual[row] += r;
+                }
+            }
+        }
+        for (i, &is_fixed) in fixed.iter().enumerate() {
+            if is_fixed {
+                self.residual[i] = x[i] - fixed_value[i];
+            }
+        }
+    }
+
+    /// Factorises the Jacobian in `values` and solves J Δx = −R in place of the residual (which
+    /// then holds Δx), with the block LU ([`BlockLu`]), or with faer's sparse LU (partial
+    /// pivoting over all rows) if the block LU's residual ‖J Δx + R‖ exceeds 10⁻⁸ ‖R‖. The
+    /// symbolic factorisations are computed on first use and reused afterwards; the factors are
+    /// kept for [`System::solve_again`]. Returns the seconds spent in the (symbolic and numeric)
     /// factorisation and in the triangular solves.
     pub fn solve(&mut self) -> Result<(f64, f64), LinearError> {
         let start = std::time::Instant::now();
-        for (b, r) in self.rhs.iter_mut().zip(&self.residual) {
-            *b = -r;
-        }
+        self.set_rhs();
         let block = self.block_lu.get_or_insert_with(|| BlockLu::new(&self.pattern));
         if let Ok(lu) = block {
             lu.factorise(&self.values);
@@ -188,6 +218,7 @@ impl System {
             self.residual.copy_from_slice(&self.rhs);
             lu.solve(&mut self.residual, &mut self.work);
             if self.accurate() {
+                self.factors = Some(Factors::Block);
                 return Ok((factorised, start.elapsed().as_secs_f64() - factorised));
             }
         }
@@ -200,7 +231,28 @@ impl System {
         let factorised = start.elapsed().as_secs_f64();
         self.residual.copy_from_slice(&self.rhs);
         lu.solve_in_place(MatMut::from_column_major_slice_mut(&mut self.residual, self.n_dofs, 1));
+        self.factors = Some(Factors::Faer(lu));
         Ok((factorised, start.elapsed().as_secs_f64() - factorised))
+    }
+
+    /// Solves J₀ Δx = −R in place of the residual with the factors of the last Jacobian J₀ that
+    /// [`System::solve`] factorised (the modified Newton step); returns the seconds it took.
+    pub fn solve_again(&mut self) -> f64 {
+        let start = std::time::Instant::now();
+        self.set_rhs();
+        self.residual.copy_from_slice(&self.rhs);
+        match &self.factors {
+            Some(Factors::Block) => self.block_lu.as_ref().and_then(|b| b.as_ref().ok()).expect("the block LU factorised the last Jacobian").solve(&mut self.residual, &mut self.work),
+            Some(Factors::Faer(lu)) => lu.solve_in_place(MatMut::from_column_major_slice_mut(&mut self.residual, self.n_dofs, 1)),
+            None => panic!("solve_again() before any solve()"),
+        }
+        start.elapsed().as_secs_f64()
+    }
+
+    fn set_rhs(&mut self) {
+        for (b, r) in self.rhs.iter_mut().zip(&self.residual) {
+            *b = -r;
+        }
     }
 
     /// Whether x (in `residual`) solves J x = b (in `rhs`) to ‖J x − b‖ ≤ 10⁻⁸ ‖b‖.
@@ -717,11 +769,13 @@ mod tests {
     /// like a coupled run's tank (0.4 × 0.15 water, slip walls, open top, a porous column with
     /// friction in the corner).
     fn jacobian(n: usize, coupled: bool) -> System {
-        jacobian_in_parts(n, coupled, None)
+        jacobian_in_parts(n, coupled, None, System::assemble)
     }
 
-    /// [`jacobian`] assembled in `parts` parts (default: one per core).
-    fn jacobian_in_parts(n: usize, coupled: bool, parts: Option<usize>) -> System {
+    type Assembly = fn(&mut System, &Mesh, &[ElementData], &Physics, &[f64], &[bool], &[f64]);
+
+    /// [`jacobian`] assembled by `assemble` in `parts` parts (default: one per core).
+    fn jacobian_in_parts(n: usize, coupled: bool, parts: Option<usize>, assemble: Assembly) -> System {
         let mesh = if coupled { rectangle([0.0, 0.0], 0.4, 0.15, n, 3 * n / 8) } else { rectangle([0.0, 0.0], 1.0, 1.0, n, n) };
         let physics = Physics { rho: if coupled { 1000.0 } else { 1.0 }, eta: 0.01, gravity: [0.0, -9.81], dt: 0.01, advection: true, solid_pressure: coupled };
         let column = |q: [f64; 2]| coupled && q[0] < 0.1 && q[1] < 0.1;
@@ -753,16 +807,27 @@ mod tests {
             system.parts = partition(&mesh, count);
             assert_eq!(system.parts.iter().map(|p| p.nodes.len()).sum::<usize>(), mesh.nodes.len());
         }
-        system.assemble(&mesh, &data, &physics, &x, &fixed, &x.clone());
+        assemble(&mut system, &mesh, &data, &physics, &x, &fixed, &x.clone());
         system
+    }
+
+    /// The residual alone (element residuals on f64) is the residual of the Jacobian's assembly
+    /// (on dual numbers), bit for bit, on the cavity and on the tank with its porous column.
+    #[test]
+    fn residual_alone_is_the_residual_of_the_jacobian_assembly() {
+        for coupled in [false, true] {
+            let (full, alone) = (jacobian_in_parts(13, coupled, Some(3), System::assemble), jacobian_in_parts(13, coupled, None, System::assemble_residual));
+            assert!(full.residual.iter().any(|&r| r != 0.0));
+            assert!(full.residual.iter().zip(&alone.residual).all(|(a, b)| a.to_bits() == b.to_bits()), "coupled: {coupled}");
+        }
     }
 
     /// The assembly in 1, 2, 3 or 7 parts gives the same residual and Jacobian, bit for bit.
     #[test]
     fn assembly_is_the_same_in_any_number_of_parts() {
-        let serial = jacobian_in_parts(13, true, Some(1));
+        let serial = jacobian_in_parts(13, true, Some(1), System::assemble);
         for count in [2, 3, 7] {
-            let system = jacobian_in_parts(13, true, Some(count));
+            let system = jacobian_in_parts(13, true, Some(count), System::assemble);
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert!(bits(&system.values) == bits(&serial.values) && bits(&system.residual) == bits(&serial.residual), "{count} parts");
         }

@@ -18,7 +18,7 @@ fn vortex_on_open_top(backflow: f64) -> Fluid {
     let mut bcs = bcs.to_vec();
     bcs.push(BoundaryCondition { boundary: top, condition: Condition::Open { pressure: 0.0, backflow } });
     let physics = Physics { rho: 1.0, eta: 1e-3, gravity: [0.0, 0.0], dt: 0.02, advection: true, solid_pressure: false };
-    let mut f = Fluid::initialize(rectangle([0.0, 0.0], 1.0, 1.0, 24, 24), physics, NewtonSettings { max_iterations: 10, tolerance: 1e-10, absolute: 1e-13 }, &bcs).unwrap();
+    let mut f = Fluid::initialize(rectangle([0.0, 0.0], 1.0, 1.0, 24, 24), physics, NewtonSettings { max_iterations: 10, tolerance: 1e-10, absolute: 1e-13, reuse: None }, &bcs).unwrap();
     let (centre, a, speed) = ([0.5, 1.0], 0.2, 1.0);
     for m in 0..f.mesh.nodes.len() {
         let [x, y] = f.mesh.nodes[m];

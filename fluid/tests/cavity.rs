@@ -28,7 +28,7 @@ pub fn cavity(re: f64, n: usize) -> (f64, f64) {
         BoundaryCondition { boundary: 2, condition: Condition::Velocity([0.0, 0.0]) },
     ];
     let physics = Physics { rho: 1.0, eta: 1.0 / re, gravity: [0.0, 0.0], dt: 1.0, advection: true, solid_pressure: false };
-    let newton = NewtonSettings { max_iterations: 10, tolerance: 1e-8, absolute: 1e-12 };
+    let newton = NewtonSettings { max_iterations: 10, tolerance: 1e-8, absolute: 1e-12, reuse: None };
     let mut f = Fluid::initialize(mesh, physics, newton, &bcs).unwrap();
     let (steps, steady) = f.solve_steady(0.1, 10.0, 1e-8, 400).unwrap();
     assert!(steady, "Re {re}: not steady after {steps} pseudo-time steps");

@@ -1,7 +1,6 @@
 //! The Newton Jacobian (derivatives carried by the dual numbers) against central finite
 //! differences of the residual on random states, element by element and for the assembled system.
 
-use fluid::dual::Dual;
 use fluid::element::{residual, ElementData, Physics, D, DOFS};
 
 /// A small deterministic generator (xorshift), to avoid a dependency for test data.
@@ -44,7 +43,7 @@ fn element_jacobian_matches_finite_differences() {
         let e = random_element(&mut rng);
         let physics = Physics { rho: 1000.0, eta: 1e-3 * rng.uniform(0.5, 50.0), gravity: [0.0, -9.81], dt: rng.uniform(1e-4, 1e-2), advection: case % 4 != 0, solid_pressure: case % 3 == 0 };
         let x0: [f64; DOFS] = std::array::from_fn(|a| if a % 3 == 2 { rng.uniform(-50.0, 50.0) } else { rng.uniform(-0.2, 0.2) });
-        let r = residual(&e, &physics, &std::array::from_fn(|a| Dual::variable(x0[a], a)));
+        let r = residual(&e, &physics, &std::array::from_fn(|a| D::variable(x0[a], a)));
         let value = |x: &[f64; DOFS]| residual(&e, &physics, &x.map(D::constant)).map(|d| d.value);
         for b in 0..DOFS {
             let h = 1e-4 * x0[b].abs().max(1e-2);

@@ -14,7 +14,7 @@ fn channel(mesh: Mesh, walls: Condition, inflow: Condition, eta: f64) -> Fluid {
         BoundaryCondition { boundary: 1, condition: Condition::Open { pressure: 0.0, backflow: 1.0 } },
     ];
     let physics = Physics { rho: 1.0, eta, gravity: [0.0, 0.0], dt: f64::INFINITY, advection: true, solid_pressure: false };
-    Fluid::initialize(mesh, physics, NewtonSettings { max_iterations: 30, tolerance: 1e-10, absolute: 1e-13 }, &bcs).unwrap()
+    Fluid::initialize(mesh, physics, NewtonSettings { max_iterations: 30, tolerance: 1e-10, absolute: 1e-13, reuse: None }, &bcs).unwrap()
 }
 
 /// L2 error of the superficial u_x against the parabola 4 y (1 − y) (edge-midpoint rule).

@@ -298,6 +298,14 @@ fn backflow_out_of_range_or_on_a_wall() {
 }
 
 #[test]
+fn jacobian_reuse_out_of_range() {
+    for (value, shown) in [("1.0", "found 1"), ("-0.1", "found -0.1"), ("nan", "found NaN")] {
+        let path = write_scene("jacobian_reuse", &BASE.replace("[time]", &format!("[newton]\njacobian_reuse = {value}\n[time]")));
+        assert_contains(&error_of(&path), &["key `newton.jacobian_reuse`: expected a contraction factor in [0, 1)", shown]);
+    }
+}
+
+#[test]
 fn both_rectangle_and_file() {
     let path = write_scene("both_meshes", &BASE.replace("nx = 16, ny = 8 }", "nx = 16, ny = 8 }\nfile = \"mesh.msh\""));
     assert_contains(&error_of(&path), &["key `mesh`: expected either `rectangle` or `file`, not both, found both"]);

@@ -96,11 +96,11 @@ impl LoadedScene {
 
     pub fn newton(&self) -> NewtonSettings {
         let n = &self.scene.newton;
-        let max_iterations = match n.iterations {
-            NewtonMode::One => 1,
-            NewtonMode::Converge => n.max_iterations,
+        let (max_iterations, reuse) = match n.iterations {
+            NewtonMode::One => (1, None),
+            NewtonMode::Converge => (n.max_iterations, (n.jacobian_reuse > 0.0).then_some(n.jacobian_reuse)),
         };
-        NewtonSettings { max_iterations, tolerance: n.tolerance, absolute: n.absolute_tolerance }
+        NewtonSettings { max_iterations, tolerance: n.tolerance, absolute: n.absolute_tolerance, reuse }
     }
 
     /// The solver set up on the scene's mesh with its boundary conditions and porosity, at rest.

@@ -216,11 +216,18 @@ pub struct NewtonSection {
     pub absolute_tolerance: f64,
     /// Newton iterations per step at most (`converge` only).
     pub max_iterations: usize,
+    /// Modified Newton (`converge` only): keep a factorised Jacobian while each update with it
+    /// reduces ‖R‖₂ by at least this factor; 0: a fresh Jacobian every iteration
+    /// ([`crate::solver::NewtonSettings`]).
+    pub jacobian_reuse: f64,
 }
+
+/// Default of `newton.jacobian_reuse`.
+pub const DEFAULT_JACOBIAN_REUSE: f64 = 0.05;
 
 impl Default for NewtonSection {
     fn default() -> Self {
-        Self { iterations: NewtonMode::Converge, tolerance: 1e-8, absolute_tolerance: 1e-12, max_iterations: 20 }
+        Self { iterations: NewtonMode::Converge, tolerance: 1e-8, absolute_tolerance: 1e-12, max_iterations: 20, jacobian_reuse: DEFAULT_JACOBIAN_REUSE }
     }
 }
 
@@ -349,6 +356,7 @@ impl Scene {
         check(path, "newton.tolerance", n.tolerance, n.tolerance > 0.0 && n.tolerance < 1.0, "a relative tolerance in (0, 1)")?;
         non_negative("newton.absolute_tolerance", n.absolute_tolerance)?;
         check(path, "newton.max_iterations", n.max_iterations, (1..=1000).contains(&n.max_iterations), "an integer in 1..=1000")?;
+        check(path, "newton.jacobian_reuse", n.jacobian_reuse, (0.0..1.0).contains(&n.jacobian_reuse), "a contraction factor in [0, 1) (0: a fresh Jacobian every iteration)")?;
         non_negative("output.interval", self.output.interval)
     }
 }
