@@ -7,8 +7,8 @@
 //!     cargo build --release --workspace --bins && cargo bench -p coupler --bench coupled
 //!     cargo bench -p coupler --bench coupled -- report.json      # another report path
 //!
-//! Scene: the study's grains (d = 2.15 mm, 3- and 4-disk rods) in a column of R_i = 7 cm at
-//! A = 1 (≈ 1,000 disks) under water, on a 52 × 18 rectangle of 1,872 triangles (the size of the
+//! Scene: the study's grains (d = 2.15 mm, 3- and 4-disk rods) in a column of R_i = 7.7 cm at
+//! A = 1 (1,058 disks, against the 1,066 of the reference figure) under water, on a 52 × 18 rectangle of 1,872 triangles (the size of the
 //! reference figure of issue 4), Δt = 1e-3 s with the predictor–corrector, timed over the first
 //! `STEPS` coupled steps after the preparation.
 
@@ -34,7 +34,7 @@ grain_wall_friction = 0.3
 width = 0.26
 height = 0.18
 [grains.column]
-width = 0.07
+width = 0.077
 aspect_ratio = 1.0
 disk_diameter = 2.15e-3
 polydispersity = 0.1
