@@ -94,6 +94,7 @@ pub(crate) fn summarise(loaded: &LoadedScene, fluid: &Fluid, tally: &Tally, mesh
         simulated_time: fluid.time,
         steps: fluid.steps,
         newton_iterations: tally.newton_iterations,
+        jacobians: tally.jacobians,
         unconverged_steps: tally.unconverged,
         final_residual: tally.last.final_residual,
         max_velocity: (0..fluid.mesh.nodes.len()).map(|m| speed(fluid.velocity(m))).fold(0.0, f64::max),
@@ -108,6 +109,7 @@ pub(crate) fn summarise(loaded: &LoadedScene, fluid: &Fluid, tally: &Tally, mesh
 #[derive(Default)]
 pub(crate) struct Tally {
     newton_iterations: u64,
+    jacobians: u64,
     pub(crate) unconverged: u64,
     assembly: f64,
     solve: f64,
@@ -118,6 +120,7 @@ pub(crate) struct Tally {
 impl Tally {
     pub(crate) fn add(&mut self, r: &StepReport) {
         self.newton_iterations += r.newton_iterations as u64;
+        self.jacobians += r.jacobians as u64;
         self.assembly += r.assembly_seconds;
         self.solve += r.factorisation_seconds + r.solve_seconds;
         self.last = *r;

@@ -123,6 +123,8 @@ fn poiseuille_run_writes_its_outputs() {
     assert!(s["mesh"]["nonzeros"].as_u64().unwrap() > 9 * NODES as u64);
     assert!(s["steps"].as_u64().unwrap() >= 1);
     assert!(s["newton_iterations"].as_u64().unwrap() >= s["steps"].as_u64().unwrap());
+    let jacobians = s["jacobians"].as_u64().unwrap();
+    assert!(jacobians >= 1 && jacobians <= s["newton_iterations"].as_u64().unwrap(), "{jacobians} Jacobians");
     assert!(s["final_residual"].as_f64().unwrap() < 1e-8);
     assert!(s["per_step_max"]["newton_iterations"].as_u64().unwrap() >= 1);
     assert_eq!(s["steady"]["reached"], true);

@@ -16,6 +16,9 @@ pub struct Summary {
     pub steps: u64,
     /// Newton iterations over the run, redone steps included.
     pub newton_iterations: u64,
+    /// Of them, the iterations that formed and factorised a fresh Jacobian (all of them unless
+    /// `newton.jacobian_reuse` > 0).
+    pub jacobians: u64,
     /// Steps whose Newton iteration stopped at `newton.max_iterations` without reaching the
     /// tolerance (`iterations = "converge"` only; the run goes on).
     pub unconverged_steps: u64,
