@@ -117,6 +117,10 @@ fn main() {
             },
         },
         "three_processes_ms_per_step": three_ms,
+        "three_processes_split_ms_per_step": {
+            "fluid": 1e3 * summary["wall_seconds"]["fluid"].as_f64().unwrap() / steps3 as f64,
+            "grains": 1e3 * summary["wall_seconds"]["grains"].as_f64().unwrap() / steps3 as f64,
+        },
         "three_process_steps": steps3,
         "co_simulation_overhead": (three_ms - in_process_ms) / in_process_ms,
         "transport_ms_per_step": three_ms - in_process_ms,

@@ -55,8 +55,10 @@ pub struct Outcome {
     pub steps: u64,
     pub time: f64,
     pub wall_seconds: f64,
-    /// Wall seconds summed over the steps: from STEP to the final forces (fluid, with the
-    /// grains' prediction), and from the final forces to the grains' acknowledgement.
+    /// Wall seconds summed over the steps, from the coupler's receipt times of the step's
+    /// messages: the fluid from STEP to the forces f₀ and, with the predictor–corrector, from
+    /// the predicted particles to the final forces; the grains the rest, up to their final
+    /// particles (the prediction included, as in [`crate::inprocess::StageSeconds`]).
     pub fluid_seconds: f64,
     pub grain_seconds: f64,
     pub substeps: u64,
@@ -80,6 +82,8 @@ struct Driver<'a> {
     disk_count: u32,
     node_count: u32,
     handshake_done: bool,
+    /// When the current step's forces f₀ (PREDICTED) and predicted particles arrived.
+    predicted_at: [Option<Instant>; 2],
 }
 
 /// A unique run id: the services of two runs never collide.
@@ -107,7 +111,7 @@ pub fn drive(scene: &CoupledScene, options: &DriveOptions, run: &str) -> Result<
         let data = std::fs::read(&path).map_err(|source| CoupleError::Io { path: path.clone(), source })?;
         recorder.attach(key, &data)?;
     }
-    let mut driver = Driver { scene, link, recorder: Some(recorder), solvers: Vec::new(), queue: Vec::new(), step: 0, disk_count: 0, node_count: 0, handshake_done: false };
+    let mut driver = Driver { scene, link, recorder: Some(recorder), solvers: Vec::new(), queue: Vec::new(), step: 0, disk_count: 0, node_count: 0, handshake_done: false, predicted_at: [None; 2] };
     let started = Instant::now();
     let result = driver.launch(commands, options.by_hand).and_then(|()| driver.lead(options.quiet)).and_then(|outcome| driver.finish().map(|()| outcome));
     let result = match result {
@@ -247,8 +251,12 @@ impl Driver<'_> {
             }
             let forces_at = Instant::now();
             state = self.particles(self.step + 1)?;
-            outcome.fluid_seconds += (forces_at - sent).as_secs_f64();
-            outcome.grain_seconds += forces_at.elapsed().as_secs_f64();
+            let fluid = match std::mem::take(&mut self.predicted_at) {
+                [Some(f0), Some(predicted)] => (f0 - sent) + (forces_at - predicted),
+                _ => forces_at - sent,
+            };
+            outcome.fluid_seconds += fluid.as_secs_f64();
+            outcome.grain_seconds += (sent.elapsed() - fluid).as_secs_f64();
             outcome.substeps += u64::from(state.substeps);
             outcome.unconverged_substeps += u64::from(state.unconverged);
             self.step += 1;
@@ -375,6 +383,8 @@ impl Driver<'_> {
             self.check_count("granular", "particles", p.header.count, p.items.len(), self.disk_count)?;
             if p.header.phase == PHASE_FINAL {
                 self.queue.push(Incoming::Particles(p.header));
+            } else {
+                self.predicted_at[1] = Some(Instant::now());
             }
         }
         while let Some(f) = self.link.receive_forces()? {
@@ -390,6 +400,8 @@ impl Driver<'_> {
             }
             if f.header.phase == PHASE_FINAL {
                 self.queue.push(Incoming::Forces(f.header));
+            } else {
+                self.predicted_at[0] = Some(Instant::now());
             }
         }
         while let Some(p) = self.link.receive_porosity()? {

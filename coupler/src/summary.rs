@@ -38,8 +38,9 @@ pub struct CouplingFigures {
     pub unconverged_substeps: u64,
 }
 
-/// Wall seconds of the run, and summed over the steps: STEP → final forces (fluid and the
-/// grains' prediction), final forces → the grains' acknowledgement; mean per step (ms).
+/// Wall seconds of the run, and summed over the steps: fluid (its two solves with the
+/// predictor–corrector) and grains (their prediction and final advance), as split in
+/// [`crate::drive::Outcome`]; mean per step (ms).
 #[derive(Clone, Debug, Serialize)]
 pub struct Wall {
     pub total: f64,
