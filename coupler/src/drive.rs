@@ -251,12 +251,14 @@ impl Driver<'_> {
             }
             let forces_at = Instant::now();
             state = self.particles(self.step + 1)?;
+            // Messages drained together share a receipt time, in any order: the prediction
+            // starts no earlier than f₀'s receipt.
             let fluid = match std::mem::take(&mut self.predicted_at) {
-                [Some(f0), Some(predicted)] => (f0 - sent) + (forces_at - predicted),
+                [Some(f0), Some(predicted)] => f0.saturating_duration_since(sent) + forces_at.saturating_duration_since(predicted.max(f0)),
                 _ => forces_at - sent,
             };
             outcome.fluid_seconds += fluid.as_secs_f64();
-            outcome.grain_seconds += (sent.elapsed() - fluid).as_secs_f64();
+            outcome.grain_seconds += sent.elapsed().saturating_sub(fluid).as_secs_f64();
             outcome.substeps += u64::from(state.substeps);
             outcome.unconverged_substeps += u64::from(state.unconverged);
             self.step += 1;
@@ -357,7 +359,7 @@ impl Driver<'_> {
 
     /// Records everything that has arrived, checks it, and queues what the loop waits for.
     fn pump(&mut self) -> Result<(), CoupleError> {
-        let t = now_ns();
+        let (t, received) = (now_ns(), Instant::now());
         // A FAILED status is reported only after the messages drained with it have been checked:
         // a solver that fails on its peer's broken message (whose FAILED may be drained first)
         // must not hide the peer's protocol error, the cause.
@@ -384,7 +386,7 @@ impl Driver<'_> {
             if p.header.phase == PHASE_FINAL {
                 self.queue.push(Incoming::Particles(p.header));
             } else {
-                self.predicted_at[1] = Some(Instant::now());
+                self.predicted_at[1] = Some(received);
             }
         }
         while let Some(f) = self.link.receive_forces()? {
@@ -401,7 +403,7 @@ impl Driver<'_> {
             if f.header.phase == PHASE_FINAL {
                 self.queue.push(Incoming::Forces(f.header));
             } else {
-                self.predicted_at[0] = Some(Instant::now());
+                self.predicted_at[0] = Some(received);
             }
         }
         while let Some(p) = self.link.receive_porosity()? {

@@ -35,6 +35,10 @@ pub enum LinearError {
 /// cavity's elements in 8 parts) and the hand-over to the pool cost more than they save.
 const ELEMENTS_PER_PART: usize = 2000;
 
+/// The same for the residual alone, about ten times cheaper per element than with the Jacobian
+/// (no derivatives, no scatter into the matrix), so that its parts are only worth it larger.
+const ELEMENTS_PER_RESIDUAL_PART: usize = 500;
+
 /// The nodes `nodes` (a range of node numbers) and, in increasing order, every element with a
 /// node among them: one thread's share of the assembly.
 struct Part {
@@ -62,6 +66,9 @@ pub struct System {
     /// least [`ELEMENTS_PER_PART`] elements: consecutive node ranges with about as many
     /// elements each.
     parts: Vec<Part>,
+    /// The parts of the residual alone: one per thread, of at least
+    /// [`ELEMENTS_PER_RESIDUAL_PART`] elements.
+    residual_parts: Vec<Part>,
     /// ∫ N_n dΩ per node (m²).
     pub lumped_area: Vec<f64>,
     /// Built on the first solve and kept while the pattern lives: the block LU, and faer's
@@ -116,13 +123,14 @@ impl System {
         let diagonal = (0..n_dofs).map(|i| position(i, i)).collect();
         let threads = rayon::current_num_threads();
         let parts = partition(mesh, if threads > 1 { (4 * threads).min(mesh.triangles.len() / ELEMENTS_PER_PART).max(1) } else { 1 });
+        let residual_parts = partition(mesh, threads.min(mesh.triangles.len() / ELEMENTS_PER_RESIDUAL_PART).max(1));
         let mut lumped_area = vec![0.0; n_nodes];
         for (e, t) in mesh.triangles.iter().enumerate() {
             for &n in t {
                 lumped_area[n as usize] += mesh.area(e) / 3.0;
             }
         }
-        Self { n_dofs, pattern, values: vec![0.0; nnz], residual: vec![0.0; n_dofs], slots, diagonal, parts, lumped_area, block_lu: None, symbolic_lu: None, factors: None, rhs: vec![0.0; n_dofs], work: vec![0.0; n_dofs] }
+        Self { n_dofs, pattern, values: vec![0.0; nnz], residual: vec![0.0; n_dofs], slots, diagonal, parts, residual_parts, lumped_area, block_lu: None, symbolic_lu: None, factors: None, rhs: vec![0.0; n_dofs], work: vec![0.0; n_dofs] }
     }
 
     pub fn nnz(&self) -> usize {
@@ -182,19 +190,32 @@ impl System {
 
     /// Assembles R(x) alone, from the element residuals on `f64`: bit for bit the residual
     /// [`System::assemble`] gives at the same state (each row sums its elements in increasing
-    /// order either way). The Jacobian in `values`, and its factors, stay as they were.
+    /// order either way). In parallel over [`System::residual_parts`], like the Jacobian's
+    /// assembly. The Jacobian in `values`, and its factors, stay as they were.
     pub fn assemble_residual(&mut self, mesh: &Mesh, data: &[ElementData], physics: &Physics, x: &[f64], fixed: &[bool], fixed_value: &[f64]) {
-        self.residual.fill(0.0);
-        for (e, t) in mesh.triangles.iter().enumerate() {
-            let xe: [f64; DOFS] = std::array::from_fn(|a| x[dof(t[a / 3] as usize, a % 3)]);
-            let re = crate::element::residual(&data[e], physics, &xe);
-            for (a, r) in re.into_iter().enumerate() {
-                let row = dof(t[a / 3] as usize, a % 3);
-                if !fixed[row] {
-                    self.residual[row] += r;
+        let mut residual = &mut self.residual[..];
+        let mut jobs = Vec::with_capacity(self.residual_parts.len());
+        for part in &self.residual_parts {
+            let (r, rest) = residual.split_at_mut(dof(part.nodes.end, 0) - dof(part.nodes.start, 0));
+            residual = rest;
+            jobs.push((part, r));
+        }
+        let job = |(part, residual): (&Part, &mut [f64])| {
+            let first_row = dof(part.nodes.start, 0);
+            residual.fill(0.0);
+            for &e in &part.elements {
+                let t = mesh.triangles[e as usize];
+                let xe: [f64; DOFS] = std::array::from_fn(|a| x[dof(t[a / 3] as usize, a % 3)]);
+                let re = crate::element::residual(&data[e as usize], physics, &xe);
+                for (a, r) in re.into_iter().enumerate() {
+                    let row = dof(t[a / 3] as usize, a % 3);
+                    if part.nodes.contains(&(t[a / 3] as usize)) && !fixed[row] {
+                        residual[row - first_row] += r;
+                    }
                 }
             }
-        }
+        };
+        jobs.into_par_iter().with_max_len(1).for_each(job);
         for (i, &is_fixed) in fixed.iter().enumerate() {
             if is_fixed {
                 self.residual[i] = x[i] - fixed_value[i];
@@ -805,20 +826,25 @@ mod tests {
         fixed[2] |= !coupled;
         if let Some(count) = parts {
             system.parts = partition(&mesh, count);
+            system.residual_parts = partition(&mesh, count);
             assert_eq!(system.parts.iter().map(|p| p.nodes.len()).sum::<usize>(), mesh.nodes.len());
         }
         assemble(&mut system, &mesh, &data, &physics, &x, &fixed, &x.clone());
         system
     }
 
-    /// The residual alone (element residuals on f64) is the residual of the Jacobian's assembly
-    /// (on dual numbers), bit for bit, on the cavity and on the tank with its porous column.
+    /// The residual alone (element residuals on f64), in any number of parts, is the residual of
+    /// the Jacobian's assembly (on dual numbers), bit for bit, on the cavity and on the tank with
+    /// its porous column.
     #[test]
     fn residual_alone_is_the_residual_of_the_jacobian_assembly() {
         for coupled in [false, true] {
-            let (full, alone) = (jacobian_in_parts(13, coupled, Some(3), System::assemble), jacobian_in_parts(13, coupled, None, System::assemble_residual));
+            let full = jacobian_in_parts(13, coupled, Some(3), System::assemble);
             assert!(full.residual.iter().any(|&r| r != 0.0));
-            assert!(full.residual.iter().zip(&alone.residual).all(|(a, b)| a.to_bits() == b.to_bits()), "coupled: {coupled}");
+            for parts in [1, 2, 5] {
+                let alone = jacobian_in_parts(13, coupled, Some(parts), System::assemble_residual);
+                assert!(full.residual.iter().zip(&alone.residual).all(|(a, b)| a.to_bits() == b.to_bits()), "coupled: {coupled}, {parts} parts");
+            }
         }
     }
 
