@@ -63,7 +63,18 @@ pub fn couple(options: &CoupleOptions) -> Result<(), AdapterError> {
     write_file(&options.out.join("scene.toml"), loaded.resolved_toml().as_bytes())?;
     let mesh = MeshFigures::of(&fluid);
     let coupling = Coupling::new(&fluid.mesh, settings);
-    let session = Session::connect(&options.run, Role::Fluid, 0, mesh.nodes as u32, "grainflow fluid (P1-P1 VANS)", options.startup_timeout)?;
+    let summary = |fluid: &crate::solver::Fluid, tally: &Tally, status: String, frames: usize| {
+        let summary = summarise(&loaded, fluid, tally, mesh, status, frames, started, None);
+        let text = serde_json::to_string_pretty(&summary).expect("a summary always serialises");
+        write_file(&options.out.join("summary.json"), text.as_bytes())
+    };
+    let session = match Session::connect(&options.run, Role::Fluid, 0, mesh.nodes as u32, "grainflow fluid (P1-P1 VANS)", options.startup_timeout) {
+        Ok(session) => session,
+        Err(e) => {
+            let _ = summary(&fluid, &Tally::default(), format!("failed: {e}"), 0);
+            return Err(e.into());
+        }
+    };
     let mut adapter = Adapter { session, core: CoupledFluid::new(fluid, coupling), vtk: VtkSeries::create(&options.vtk_root)?, tally: Tally::default(), step: 0, forces: Vec::new() };
     let outcome = adapter.serve();
     let status = match &outcome {
@@ -74,9 +85,7 @@ pub fn couple(options: &CoupleOptions) -> Result<(), AdapterError> {
         }
     };
     let frame = if adapter.vtk.last_time() != Some(adapter.core.fluid.time) { adapter.vtk.write_frame(&adapter.core.fluid).err() } else { None };
-    let summary = summarise(&loaded, &adapter.core.fluid, &adapter.tally, mesh, status, adapter.vtk.frames(), started, None);
-    let text = serde_json::to_string_pretty(&summary).expect("a summary always serialises");
-    write_file(&options.out.join("summary.json"), text.as_bytes())?;
+    summary(&adapter.core.fluid, &adapter.tally, status, adapter.vtk.frames())?;
     outcome?;
     if let Some(e) = frame {
         return Err(e.into());

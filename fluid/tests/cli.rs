@@ -246,6 +246,21 @@ fn a_run_that_breaks_down_keeps_its_outputs() {
 }
 
 #[test]
+fn a_coupled_fluid_whose_coupler_never_starts_the_run_says_so_in_its_summary() {
+    // READY goes out, no coupler answers: the wait for START times out (0.3 s), the process
+    // exits with 1, and summary.json records the failure (no step, no frame).
+    let dir = scratch("no_start");
+    std::fs::write(dir.join("scene.toml"), poiseuille().replace("steady = true", "dt = 0.1\nend_time = 1.0")).unwrap();
+    let (run, out) = (format!("cli-no-start-{}", std::process::id()), dir.join("out"));
+    let output = fluid(&["couple", "--run", &run, "--scene", "scene.toml", "--out", out.to_str().unwrap(), "--startup-timeout", "0.3"], &dir);
+    assert_eq!(output.status.code(), Some(1), "{}", text(&output.stderr));
+    let s = summary(&out);
+    let status = s["status"].as_str().unwrap();
+    assert!(status.starts_with("failed: ") && status.contains("START"), "{status}");
+    assert_eq!((s["steps"].as_u64(), s["frames"].as_u64()), (Some(0), Some(0)));
+}
+
+#[test]
 fn bad_scenes_exit_with_1_and_a_message() {
     let (out, output) = run_scene("bad_scene", &poiseuille().replace("viscosity = 0.1", "viscosity = -0.1"));
     assert_eq!(output.status.code(), Some(1));
