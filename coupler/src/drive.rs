@@ -240,12 +240,13 @@ impl Driver<'_> {
                 command.flags |= FLAG_OUTPUT;
                 next_frame += c.output_interval;
             }
-            let sent = Instant::now();
+            let (sent, sent_ns) = (Instant::now(), now_ns());
             // The command goes out first: the previous step's chunk is compressed and written
-            // while the solvers work on this step, and this step's chunk starts with the command.
+            // while the solvers work on this step, and this step's chunk starts with the command,
+            // logged at the time it was sent.
             self.link.send_command(command)?;
             self.record(Recorder::end_step)?;
-            self.record(|r| r.record_command(&command, now_ns()))?;
+            self.record(|r| r.record_command(&command, sent_ns))?;
             if self.scene.is_immersed() {
                 self.final_forces()?;
             }
