@@ -37,7 +37,10 @@ const ELEMENTS_PER_PART: usize = 2000;
 
 /// The same for the residual alone, about ten times cheaper per element than with the Jacobian
 /// (no derivatives, no scatter into the matrix), so that its parts are only worth it larger.
-const ELEMENTS_PER_RESIDUAL_PART: usize = 500;
+/// Measured: on the coupled bench's 1,872 elements two parts of 936 saved nothing in one process
+/// and cost 1–2 ms per coupled step in three processes (a worker waiting for a core the other
+/// processes hold); on 200k elements two parts halve the residual's time.
+const ELEMENTS_PER_RESIDUAL_PART: usize = 5000;
 
 /// The nodes `nodes` (a range of node numbers) and, in increasing order, every element with a
 /// node among them: one thread's share of the assembly.
