@@ -3,7 +3,7 @@
 //! grain that are held constant over the coupled step's sub-steps.
 
 use crate::geometry::Vec2;
-use crate::pipeline::World;
+use crate::pipeline::{Warm, World};
 use crate::run::{breakdown, Participant, RunError};
 use schemas::protocol::{DiskForce, DiskState};
 use std::f64::consts::PI;
@@ -33,16 +33,25 @@ impl Participant {
             None => self.world.external_force.clear(),
         }
         let unconverged = self.world.stats.unconverged;
-        let substeps = self.advance(dt)?;
+        let substeps = self.advance_from_prediction(dt)?;
         Ok(GrainStep { substeps, unconverged: (self.world.stats.unconverged - unconverged) as u32 })
     }
 
+    /// [`Participant::advance`] warm-started from the sub-step forces of this step's prediction
+    /// (if there was one, which is then spent).
+    fn advance_from_prediction(&mut self, dt: f64) -> Result<u32, RunError> {
+        let n = self.world.advance_warm(dt, Warm::From(&self.prediction));
+        self.prediction.clear();
+        self.end_step(n)
+    }
+
     /// The predictor of the predictor–corrector (DESIGN.md §4): the disk states a copy of the
-    /// world reaches after `dt` with `forces`; the world itself is left as it was.
-    pub fn predict(&self, forces: &[DiskForce], dt: f64, volume_scale: f64) -> Result<Vec<DiskState>, RunError> {
+    /// world reaches after `dt` with `forces`; the world itself is left as it was, but the
+    /// copy's sub-step contact forces are kept to warm-start the step's final advance.
+    pub fn predict(&mut self, forces: &[DiskForce], dt: f64, volume_scale: f64) -> Result<Vec<DiskState>, RunError> {
         let mut world = self.world.clone();
         set_fluid_forces(&mut world, forces);
-        world.advance(dt);
+        world.advance_warm(dt, Warm::Record(&mut self.prediction));
         match breakdown(&world) {
             Some(reason) => Err(RunError::Diverged { time: world.time, reason: format!("prediction: {reason}"), out: self.out.clone() }),
             None => Ok(disk_states(&world, volume_scale)),

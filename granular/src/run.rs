@@ -6,7 +6,7 @@ use crate::output::packing::Packing;
 use crate::output::summary::{Orientations, SolverFigures, Summary, WallSeconds};
 use crate::output::vtk::{VtkError, VtkSeries};
 use crate::output::write_atomic;
-use crate::pipeline::World;
+use crate::pipeline::{SubstepForces, World};
 use crate::scene::{build_world, LoadedScene, SceneError};
 use crate::geometry::Vec2;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -48,6 +48,8 @@ pub struct Participant {
     preparation_seconds: f64,
     stages: Vec<crate::scene::PreparationStage>,
     started: Instant,
+    /// Sub-step forces of this step's prediction ([`Participant::predict`]), empty without one.
+    pub(crate) prediction: SubstepForces,
 }
 
 impl Participant {
@@ -84,6 +86,7 @@ impl Participant {
             preparation_seconds: prepared.preparation_seconds,
             stages: prepared.stages,
             started: Instant::now(),
+            prediction: SubstepForces::default(),
         })
     }
 
@@ -91,6 +94,11 @@ impl Participant {
     /// currently set on the world. A non-finite state is an error (the files so far stay valid).
     pub fn advance(&mut self, dt: f64) -> Result<u32, RunError> {
         let n = self.world.advance(dt);
+        self.end_step(n)
+    }
+
+    /// Counts a step of `n` sub-steps just done; a non-finite state is an error.
+    pub(crate) fn end_step(&mut self, n: u32) -> Result<u32, RunError> {
         self.steps += 1;
         match breakdown(&self.world) {
             Some(reason) => Err(RunError::Diverged { time: self.world.time, reason, out: self.out.clone() }),

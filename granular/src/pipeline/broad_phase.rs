@@ -72,7 +72,7 @@ impl BroadPhase {
             }
         }
         fresh.sort_unstable_by_key(|c| c.key);
-        carry_impulses(&self.candidates, &mut fresh);
+        carry_forces(&self.candidates, &mut fresh);
         self.candidates = fresh;
         self.disk_reference = disks.world.clone();
         self.segment_reference = segments.body.iter().map(|&k| bodies.position[k as usize]).collect();
@@ -82,7 +82,7 @@ impl BroadPhase {
 }
 
 /// Copies forces from `old` to the candidates of `fresh` with the same key (both sorted).
-fn carry_impulses(old: &[Candidate], fresh: &mut [Candidate]) {
+pub(super) fn carry_forces(old: &[Candidate], fresh: &mut [Candidate]) {
     let mut i = 0;
     for c in fresh.iter_mut() {
         while i < old.len() && old[i].key < c.key {

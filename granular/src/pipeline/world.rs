@@ -1,7 +1,7 @@
 //! The granular world and its time step (Moreau–Jean, DESIGN.md §2):
 //! free velocity → detection → contact solve → symplectic Euler update.
 
-use super::BroadPhase;
+use super::{BroadPhase, SubstepForces};
 use crate::dynamics::{solve_contacts, Bodies, Contact, ContactKey, Disks, Segments, SolverSettings};
 use crate::geometry::{disk_disk, disk_segment, Vec2};
 use serde::{Deserialize, Serialize};
@@ -44,6 +44,17 @@ pub struct WorldSettings {
     pub max_displacement_fraction: f64,
     /// Lower bound on the number of sub-steps per call of [`World::advance`].
     pub min_substeps: u32,
+}
+
+/// Where the contact solve of each sub-step of an advance starts from.
+pub enum Warm<'a> {
+    /// The forces of the previous sub-step (DESIGN.md §2 step 3).
+    Previous,
+    /// The same, and each sub-step's final forces are recorded here.
+    Record(&'a mut SubstepForces),
+    /// Sub-step i starts from the forces recorded at sub-step i of another advance from the
+    /// same state (the prediction of the predictor–corrector), where it has them.
+    From(&'a SubstepForces),
 }
 
 /// Counters accumulated over the world's life.
@@ -107,13 +118,27 @@ impl World {
     /// Advances by `dt` in n_sub = max(n_min, ⌈v_max (Δt) / (f r_min)⌉) equal sub-steps, where
     /// v_max bounds the speed of every disk point over the step (DESIGN.md §2). Returns n_sub.
     pub fn advance(&mut self, dt: f64) -> u32 {
+        self.advance_warm(dt, Warm::Previous)
+    }
+
+    /// [`World::advance`] with the sub-steps' warm starts given by `warm`.
+    pub fn advance_warm(&mut self, dt: f64, mut warm: Warm) -> u32 {
         let step_limit = self.settings.max_displacement_fraction * self.disks.min_radius();
         let v_max = self.max_point_speed() + self.gravity.norm() * dt;
         let n = ((v_max * dt / step_limit).ceil() as u32).max(self.settings.min_substeps).max(1);
         let h = dt / n as f64;
         let end = self.time + dt;
-        for _ in 0..n {
+        if let Warm::Record(record) = &mut warm {
+            record.clear();
+        }
+        for i in 0..n as usize {
+            if let Warm::From(record) = &warm {
+                record.warm_start(i, &mut self.broad.candidates);
+            }
             self.substep(h, 0);
+            if let Warm::Record(record) = &mut warm {
+                record.record(&self.broad.candidates);
+            }
         }
         // The step ends at exactly t + Δt, not at the sum of its sub-steps (which rounds
         // differently): a coupled fluid that adds the same Δt stays at the same time, bit for bit.
