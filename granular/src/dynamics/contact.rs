@@ -31,9 +31,6 @@ pub struct Contact {
     pub closing_rate: f64,
     /// Coulomb coefficient of the material pair.
     pub mu: f64,
-    /// |r_a|, |r_b|: lever arm lengths, to bound how a body's spin changes this contact's velocity.
-    pub arm_a: f64,
-    pub arm_b: f64,
     /// r_a × n, r_a × t, r_b × n, r_b × t.
     pub an: f64,
     pub at: f64,
@@ -70,8 +67,6 @@ impl Contact {
             gap: p.gap,
             closing_rate: 0.0,
             mu,
-            arm_a: ra.norm(),
-            arm_b: rb.norm(),
             an,
             at,
             bn,

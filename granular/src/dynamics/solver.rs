@@ -2,6 +2,7 @@
 //! (Constant et al. 2018) or by plain sweeps. Stages: warm start, relax until converged.
 
 use super::{solve_local, Bodies, Contact, LocalProblem};
+use crate::geometry::{perp, Vec2};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
@@ -106,22 +107,27 @@ fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies) -> f64 
 }
 
 /// A contact whose normal impulse increment has changed sign this many times in a row is
-/// oscillating, and is under-relaxed by RELAXATION.
+/// oscillating, and is under-relaxed by RELAXATION for the rest of the solve (were it released at
+/// its first same-sign increment, which the half step itself causes, two sliding contacts between
+/// the same two grains can cycle for ever: seen in the coupled bench at 1,623 contacts).
 const OSCILLATING_AFTER: u8 = 4;
 const RELAXATION: f64 = 0.5;
 
 /// Queue-driven Gauss–Seidel (Constant et al. 2018): every contact starts in a FIFO; a popped
 /// contact is relaxed exactly. Each relaxation changes its bodies' velocities by (Δu, Δω), which
-/// changes the relative velocity of every other contact o of those bodies by at most
-/// |Δu| + |Δω| |r_o|; these bounds accumulate per contact since its own last relaxation, and a
-/// contact is queued again once its accumulated perturbation exceeds the velocity tolerance
-/// (tolerance/2)/Δt. When the queue empties, every contact satisfies its law to within it, i.e. to
-/// within half the geometric tolerance in position over the step.
+/// changes the relative velocity of every other contact o of those bodies by exactly
+/// ΔU_o = H_o (Δu, Δω); these changes accumulate per contact, with their signs, since its own last
+/// relaxation, and a contact is queued again once its accumulated change exceeds the velocity
+/// tolerance (tolerance/2)/Δt in either component. When the queue empties, every contact's
+/// relative velocity is within that tolerance of one that satisfies its law, i.e. every law
+/// holds to within half the geometric tolerance in position over the step. (Accumulating the
+/// signs keeps changes that cancel, from the two sides of a grain say, from counting twice.)
 fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, tol: f64, cap: u64) -> SolveReport {
     let adjacency = Adjacency::new(contacts, bodies);
     let mut queue: VecDeque<u32> = (0..contacts.len() as u32).collect();
     let mut queued = vec![true; contacts.len()];
-    let mut perturbation = vec![0.0f64; contacts.len()];
+    // Per contact: the change (ΔU_n, ΔU_t) of its relative velocity since its last relaxation.
+    let mut drift = vec![[0.0f64; 2]; contacts.len()];
     // Per contact: sign of its last normal impulse increment, and how many sign flips in a row.
     let mut last_sign = vec![0.0f64; contacts.len()];
     let mut flips = vec![0u8; contacts.len()];
@@ -132,7 +138,7 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
         }
         let ci = ci as usize;
         queued[ci] = false;
-        perturbation[ci] = 0.0;
+        drift[ci] = [0.0, 0.0];
         work += 1;
         let c = &mut contacts[ci];
         let (mut dpn, mut dpt, change) = local_increment::<FRICTION>(c, bodies);
@@ -140,19 +146,19 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
             continue;
         }
         let sign = dpn.signum();
-        flips[ci] = if sign * last_sign[ci] < 0.0 { flips[ci].saturating_add(1) } else { 0 };
+        flips[ci] = if sign * last_sign[ci] < 0.0 || flips[ci] >= OSCILLATING_AFTER { flips[ci].saturating_add(1) } else { 0 };
         last_sign[ci] = sign;
         if flips[ci] >= OSCILLATING_AFTER {
             // Under-relaxation P ← P + ω (P_local − P): a convex combination of two admissible
             // impulses stays admissible and the fixed point is unchanged, but the cycles that
             // frictional Gauss–Seidel can fall into are damped (monotone, slow convergence is
-            // left at full steps). The contact is then left with a
-            // residual of at most (1 − ω) |W ΔP|, counted as its perturbation.
+            // left at full steps). Its relative velocity is then left at −(1 − ω) W ΔP from
+            // its local solution, counted as its drift.
+            let left = 1.0 - RELAXATION;
+            drift[ci] = [-left * (c.w_nn * dpn + c.w_nt * dpt), -left * (c.w_nt * dpn + c.w_tt * dpt)];
             dpn *= RELAXATION;
             dpt *= RELAXATION;
-            let left = (1.0 - RELAXATION) * change;
-            perturbation[ci] = left;
-            if left > tol {
+            if left * change > tol {
                 queued[ci] = true;
                 queue.push_back(ci as u32);
             }
@@ -161,20 +167,23 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
         c.impulse_n += dpn;
         c.impulse_t += dpt;
         let c = contacts[ci];
-        let force = (dpn * dpn + dpt * dpt).sqrt();
-        for (body, spin_lever) in [(c.a, c.an * dpn + c.at * dpt), (c.b, c.bn * dpn + c.bt * dpt)] {
+        let f = c.normal * dpn + perp(c.normal) * dpt;
+        for (body, side, spin) in [(c.a, 1.0, c.an * dpn + c.at * dpt), (c.b, -1.0, c.bn * dpn + c.bt * dpt)] {
             let k = body as usize;
-            let (dv, dw) = (bodies.inv_mass[k] * force, (bodies.inv_inertia[k] * spin_lever).abs());
-            for &other in adjacency.of(k) {
-                let o = other as usize;
+            let (du, dw) = (f * (side * bodies.inv_mass[k]), side * bodies.inv_inertia[k] * spin);
+            for row in adjacency.of(k) {
+                let o = row.contact as usize;
                 if o == ci {
                     continue;
                 }
-                let lever = if contacts[o].a == body { contacts[o].arm_a } else { contacts[o].arm_b };
-                perturbation[o] += dv + dw * lever;
-                if perturbation[o] > tol && !queued[o] {
+                let d = &mut drift[o];
+                d[0] += du.dot(&row.n) + dw * row.cn;
+                if FRICTION {
+                    d[1] += du.dot(&perp(row.n)) + dw * row.ct;
+                }
+                if (d[0].abs() > tol || d[1].abs() > tol) && !queued[o] {
                     queued[o] = true;
-                    queue.push_back(other);
+                    queue.push_back(row.contact);
                 }
             }
         }
@@ -201,37 +210,52 @@ fn relax_sweeps<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bod
     }
 }
 
-/// Contacts incident to each dynamic body, in compressed rows (kinematic bodies have none:
-/// a wall's velocity never changes, so it propagates nothing).
+/// Contacts incident to each dynamic body, in compressed rows, each with its row of H for that
+/// body (kinematic bodies have none: a wall's velocity never changes, so it propagates nothing).
 struct Adjacency {
     start: Vec<u32>,
-    list: Vec<u32>,
+    list: Vec<Row>,
+}
+
+/// How body k's velocity enters contact o's relative velocity: U_o += ±(u_k·n_o + ω_k (r×n_o),
+/// u_k·t_o + ω_k (r×t_o)), r the lever arm of k at o, + for o's body a, − for its body b; the
+/// sign is folded into `n`, `cn` and `ct`.
+struct Row {
+    contact: u32,
+    n: Vec2,
+    cn: f64,
+    ct: f64,
 }
 
 impl Adjacency {
     fn new(contacts: &[Contact], bodies: &Bodies) -> Self {
         let mut start = vec![0u32; bodies.len() + 1];
-        let incident = |c: &Contact| [c.a as usize, c.b as usize].into_iter().filter(|&k| bodies.is_dynamic(k));
         for c in contacts {
-            for k in incident(c) {
-                start[k + 1] += 1;
+            for k in [c.a as usize, c.b as usize] {
+                if bodies.is_dynamic(k) {
+                    start[k + 1] += 1;
+                }
             }
         }
         for k in 0..bodies.len() {
             start[k + 1] += start[k];
         }
         let mut fill = start.clone();
-        let mut list = vec![0u32; start[bodies.len()] as usize];
+        let mut list = Vec::with_capacity(start[bodies.len()] as usize);
+        list.resize_with(start[bodies.len()] as usize, || Row { contact: 0, n: Vec2::zeros(), cn: 0.0, ct: 0.0 });
         for (i, c) in contacts.iter().enumerate() {
-            for k in incident(c) {
-                list[fill[k] as usize] = i as u32;
-                fill[k] += 1;
+            for (k, s, cn, ct) in [(c.a as usize, 1.0, c.an, c.at), (c.b as usize, -1.0, c.bn, c.bt)] {
+                if bodies.is_dynamic(k) {
+                    list[fill[k] as usize] = Row { contact: i as u32, n: c.normal * s, cn: s * cn, ct: s * ct };
+                    fill[k] += 1;
+                }
             }
         }
         Self { start, list }
     }
 
-    fn of(&self, body: usize) -> &[u32] {
+    fn of(&self, body: usize) -> &[Row] {
         &self.list[self.start[body] as usize..self.start[body + 1] as usize]
     }
 }
+
