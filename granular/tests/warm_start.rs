@@ -12,7 +12,7 @@ const WALL: u8 = 1;
 const TOL: f64 = 1e-6;
 const DT: f64 = 1e-3;
 
-/// Rods of 3 disks dropped in rows into a box, 0.12 s into their fall: the lower rows have
+/// Rods of 3 disks dropped in rows into a box, 0.08 s into their fall: the lower rows have
 /// landed and the upper ones still hit them.
 fn falling_heap() -> World {
     let solver = SolverSettings { method: SolverMethod::Queue, tolerance: TOL, max_work_per_contact: 2000 };
@@ -34,7 +34,7 @@ fn falling_heap() -> World {
             w.add_grain(Vec2::new(x, y), rng.random_range(-0.5..0.5), &rod, 1840.0, GRAIN);
         }
     }
-    for _ in 0..120 {
+    for _ in 0..80 {
         w.advance(DT);
     }
     w

@@ -113,15 +113,27 @@ fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies) -> f64 
 const OSCILLATING_AFTER: u8 = 4;
 const RELAXATION: f64 = 0.5;
 
+/// Fraction of the velocity tolerance that a contact's normal drift may reach before the contact
+/// is queued again (its tangential drift may reach the whole tolerance). Normal residuals add up
+/// coherently along the load paths of a pile (all contacts of a column under gravity lag the same
+/// way), so a pile whose every contact sits near the full tolerance keeps a whole-pile motion of
+/// about L (tolerance/2)/Δt over L layers; tangential residuals do not stack that way. Measured
+/// with 1: the 8-row heap of tests/physics.rs rests at KE/m 3.2e-5 J/kg (its bound 3.2e-5, the
+/// previous bound-based rule 2.2e-6) and the bench's settled 3k-disk pile needs 86 local solves
+/// per contact at Δt = 1e-3 s; with 1/2: 6.1e-6 J/kg and 4.8, at no extra cost in the coupled
+/// bench. The stop stays within the tolerance: this only queues contacts earlier.
+const NORMAL_REQUEUE: f64 = 0.5;
+
 /// Queue-driven Gauss–Seidel (Constant et al. 2018): every contact starts in a FIFO; a popped
 /// contact is relaxed exactly. Each relaxation changes its bodies' velocities by (Δu, Δω), which
 /// changes the relative velocity of every other contact o of those bodies by exactly
 /// ΔU_o = H_o (Δu, Δω); these changes accumulate per contact, with their signs, since its own last
 /// relaxation, and a contact is queued again once its accumulated change exceeds the velocity
-/// tolerance (tolerance/2)/Δt in either component. When the queue empties, every contact's
-/// relative velocity is within that tolerance of one that satisfies its law, i.e. every law
-/// holds to within half the geometric tolerance in position over the step. (Accumulating the
-/// signs keeps changes that cancel, from the two sides of a grain say, from counting twice.)
+/// tolerance (tolerance/2)/Δt in either component ([`NORMAL_REQUEUE`] of it in the normal one).
+/// When the queue empties, every contact's relative velocity is within that tolerance of one
+/// that satisfies its law, i.e. every law holds to within half the geometric tolerance in
+/// position over the step. (Accumulating the signs keeps changes that cancel, from the two sides
+/// of a grain say, from counting twice.)
 fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, tol: f64, cap: u64) -> SolveReport {
     let adjacency = Adjacency::new(contacts, bodies);
     let mut queue: VecDeque<u32> = (0..contacts.len() as u32).collect();
@@ -181,7 +193,7 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
                 if FRICTION {
                     d[1] += du.dot(&perp(row.n)) + dw * row.ct;
                 }
-                if (d[0].abs() > tol || d[1].abs() > tol) && !queued[o] {
+                if (d[0].abs() > NORMAL_REQUEUE * tol || d[1].abs() > tol) && !queued[o] {
                     queued[o] = true;
                     queue.push_back(row.contact);
                 }
