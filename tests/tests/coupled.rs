@@ -59,6 +59,30 @@ fn three_processes_give_the_in_process_states_bit_for_bit() {
 }
 
 /// The pids of `parent`'s children.
+#[test]
+fn an_immersed_column_gives_the_in_process_states_bit_for_bit() {
+    // The same check on the first 60 steps of the 5 cm column of coupled_reference.toml (over 300
+    // disks, asserted) under water with the
+    // predictor–corrector: many contacts, the prediction's forces warm-starting the final
+    // advance, the fluid's kept Jacobian carried from step to step, all of it in the processes'
+    // state exactly as in the linked solvers'.
+    let dir = TempDir::new("coupled-identical-column");
+    let text = std::fs::read_to_string(examples().join("coupled_reference.toml")).unwrap();
+    assert!(text.contains("max_time = 2.0") && text.contains("predictor_corrector = true"));
+    let scene = dir.join("column.toml");
+    std::fs::write(&scene, text.replace("max_time = 2.0", "max_time = 0.06\nmin_time = 0.06")).unwrap();
+    coupler_run(&scene, &dir.join("out")).assert_success().assert_no_panic();
+    let recorded = final_states(&dir.join("out/exchange.mcap"));
+    let loaded = coupler::scene::CoupledScene::load(&scene).unwrap();
+    let mut direct = Vec::new();
+    coupler::inprocess::run_in_process(&loaded, &dir.join("direct"), |c| direct.push(c.disks.clone())).unwrap();
+    assert_eq!((recorded.len(), direct.len()), (61, 60), "steps + the initial state");
+    assert!(direct[0].len() > 300, "{} disks", direct[0].len());
+    for (step, (a, b)) in recorded[1..].iter().zip(&direct).enumerate() {
+        assert_eq!(schemas::protocol::bytes_of(a), schemas::protocol::bytes_of(b), "step {}", step + 1);
+    }
+}
+
 fn children(parent: u32) -> Vec<u32> {
     let text = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children")).unwrap_or_default();
     text.split_whitespace().filter_map(|p| p.parse().ok()).collect()
