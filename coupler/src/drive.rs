@@ -58,7 +58,7 @@ pub struct Outcome {
     /// Wall seconds summed over the steps, from the coupler's receipt times of the step's
     /// messages: the fluid from STEP to the forces f₀ and, with the predictor–corrector, from
     /// the predicted particles to the final forces; the grains the rest, up to their final
-    /// particles (the prediction included, as in [`crate::inprocess::StageSeconds`]).
+    /// particles (the prediction included, as in [`crate::inprocess::Stages`]).
     pub fluid_seconds: f64,
     pub grain_seconds: f64,
     pub substeps: u64,

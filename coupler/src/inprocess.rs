@@ -13,9 +13,9 @@ use schemas::protocol::{DiskForce, DiskState};
 use std::path::Path;
 use std::time::Instant;
 
-/// Wall seconds of the stages of the coupled steps so far.
+/// Wall seconds and work of the stages of the coupled steps so far.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct StageSeconds {
+pub struct Stages {
     /// Fluid steps (assembly, factorisation, solves), predictor–corrector re-solves included.
     pub fluid: f64,
     /// Porosity from the disks and forces on them.
@@ -28,15 +28,17 @@ pub struct StageSeconds {
     pub factorisation: f64,
     pub triangular: f64,
     /// Fluid solves (two per step with the predictor–corrector), their Newton iterations and
-    /// fresh Jacobians of them, and
-    /// the granular sub-steps of the final advances (not of the predictions).
+    /// fresh Jacobians of them, and the granular sub-steps of the final advances (not of the
+    /// predictions).
     pub fluid_solves: u64,
     pub newton_iterations: u64,
     pub jacobians: u64,
     pub substeps: u64,
+    /// Of those sub-steps, the ones accepted without a converged contact solve.
+    pub unconverged_substeps: u64,
 }
 
-impl StageSeconds {
+impl Stages {
     fn add_fluid(&mut self, f: &fluid::coupling::step::FluidStep, seconds: f64) {
         self.coupling += f.coupling_seconds;
         self.fluid += seconds - f.coupling_seconds;
@@ -55,10 +57,9 @@ pub struct Coupled {
     pub fluid: Option<CoupledFluid>,
     pub disks: Vec<DiskState>,
     pub forces: Vec<DiskForce>,
-    pub stages: StageSeconds,
+    pub stages: Stages,
     pub steps: u64,
     volume_scale: f64,
-    unconverged: u64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -88,7 +89,7 @@ impl Coupled {
             }
             None => None,
         };
-        Ok(Self { grains, fluid, disks, forces: Vec::new(), stages: StageSeconds::default(), steps: 0, volume_scale, unconverged: 0 })
+        Ok(Self { grains, fluid, disks, forces: Vec::new(), stages: Stages::default(), steps: 0, volume_scale })
     }
 
     /// One coupled step of `dt`: fluid step and forces f₀; with the predictor–corrector, the
@@ -118,7 +119,7 @@ impl Coupled {
         self.disks = disk_states(&self.grains.world, self.volume_scale);
         self.stages.grains += started.elapsed().as_secs_f64();
         self.stages.substeps += u64::from(figures.substeps);
-        self.unconverged += u64::from(figures.unconverged);
+        self.stages.unconverged_substeps += u64::from(figures.unconverged);
         self.steps += 1;
         Ok(())
     }
@@ -153,7 +154,7 @@ pub fn run_in_process(scene: &CoupledScene, out: &Path, mut on_step: impl FnMut(
         fluid_seconds: s.fluid + s.coupling,
         grain_seconds: s.grains,
         substeps: coupled.stages.substeps,
-        unconverged_substeps: coupled.unconverged,
+        unconverged_substeps: coupled.stages.unconverged_substeps,
     };
     Ok((outcome, coupled))
 }
