@@ -4,6 +4,7 @@
 
 use crate::process::{bin_dir, Gone, Solver};
 use crate::scene::CoupledScene;
+use schemas::anticipate::{Anticipation, Plan};
 use schemas::protocol::*;
 use schemas::record::{RecordError, Recorder, RunMetadata};
 use schemas::transport::{remove_stale_nodes, Link, TransportError, HEARTBEAT_EVENT};
@@ -72,6 +73,9 @@ enum Incoming {
     Forces(ForcesHeader),
 }
 
+/// Longest sleep between two checks of the solvers.
+const WATCH: Duration = Duration::from_millis(100);
+
 struct Driver<'a> {
     scene: &'a CoupledScene,
     link: Link,
@@ -84,6 +88,8 @@ struct Driver<'a> {
     handshake_done: bool,
     /// When the current step's forces f₀ (PREDICTED) and predicted particles arrived.
     predicted_at: [Option<Instant>; 2],
+    /// Recent lengths of the step's two waits: 0 the final forces, 1 the final particles.
+    anticipation: Anticipation,
 }
 
 /// A unique run id: the services of two runs never collide.
@@ -111,7 +117,7 @@ pub fn drive(scene: &CoupledScene, options: &DriveOptions, run: &str) -> Result<
         let data = std::fs::read(&path).map_err(|source| CoupleError::Io { path: path.clone(), source })?;
         recorder.attach(key, &data)?;
     }
-    let mut driver = Driver { scene, link, recorder: Some(recorder), solvers: Vec::new(), queue: Vec::new(), step: 0, disk_count: 0, node_count: 0, handshake_done: false, predicted_at: [None; 2] };
+    let mut driver = Driver { scene, link, recorder: Some(recorder), solvers: Vec::new(), queue: Vec::new(), step: 0, disk_count: 0, node_count: 0, handshake_done: false, predicted_at: [None; 2], anticipation: Anticipation::default() };
     let started = Instant::now();
     let result = driver.launch(commands, options.by_hand).and_then(|()| driver.lead(options.quiet)).and_then(|outcome| driver.finish().map(|()| outcome));
     let result = match result {
@@ -187,7 +193,7 @@ impl Driver<'_> {
         let deadline = Instant::now() + timeout;
         let mut ready = vec![false; self.solvers.len()];
         while ready.contains(&false) {
-            if let Some(status) = self.take(|m| matches!(m, Incoming::Status(_)), Some(deadline))? {
+            if let Some(status) = self.take(|m| matches!(m, Incoming::Status(_)), Some(deadline), None)? {
                 let Incoming::Status(s) = status else { unreachable!() };
                 self.ready(&s, &mut ready)?;
             } else {
@@ -294,7 +300,7 @@ impl Driver<'_> {
 
     /// Waits for the grains' final particles of step `step`.
     fn particles(&mut self, step: u64) -> Result<ParticlesHeader, CoupleError> {
-        let found = self.take(|m| matches!(m, Incoming::Particles(h) if h.phase == PHASE_FINAL), None)?;
+        let found = self.take(|m| matches!(m, Incoming::Particles(h) if h.phase == PHASE_FINAL), None, Some(1))?;
         let Some(Incoming::Particles(h)) = found else { unreachable!("no deadline") };
         if h.step != step {
             return Err(CoupleError::Protocol { role: "granular", step: self.step, message: format!("particles of step {} instead of {step}", h.step) });
@@ -305,7 +311,7 @@ impl Driver<'_> {
     /// Waits for the fluid's final forces of the current step.
     fn final_forces(&mut self) -> Result<(), CoupleError> {
         let step = self.step;
-        self.take(|m| matches!(m, Incoming::Forces(h) if h.phase == PHASE_FINAL && h.step == step), None)?;
+        self.take(|m| matches!(m, Incoming::Forces(h) if h.phase == PHASE_FINAL && h.step == step), None, Some(0))?;
         if self.queue.iter().any(|m| matches!(m, Incoming::Forces(_))) {
             return Err(CoupleError::Protocol { role: "fluid", step, message: "more than one final forces message".into() });
         }
@@ -313,23 +319,34 @@ impl Driver<'_> {
     }
 
     /// Waits for the first queued message `wanted` accepts (the others stay queued), pumping
-    /// and recording everything that arrives and watching the solvers; `None` at `deadline`.
-    fn take(&mut self, wanted: impl Fn(&Incoming) -> bool, deadline: Option<Instant>) -> Result<Option<Incoming>, CoupleError> {
+    /// and recording everything that arrives and watching the solvers; `None` at `deadline`. A
+    /// wait at a `position` of the step polls shortly before it is due ([`schemas::anticipate`]);
+    /// the solvers are watched after every sleep.
+    fn take(&mut self, wanted: impl Fn(&Incoming) -> bool, deadline: Option<Instant>, position: Option<usize>) -> Result<Option<Incoming>, CoupleError> {
+        let begin = Instant::now();
         loop {
             self.pump()?;
             if let Some(k) = self.queue.iter().position(&wanted) {
+                if let Some(p) = position {
+                    self.anticipation.record(p, begin.elapsed());
+                }
                 return Ok(Some(self.queue.remove(k)));
             }
             if deadline.is_some_and(|d| Instant::now() >= d) {
                 return Ok(None);
             }
-            let woken = self.link.wait(Duration::from_millis(100)).map_err(|_| CoupleError::Interrupted { step: self.step })?;
-            for id in woken {
-                if let Some(role) = id.checked_sub(HEARTBEAT_EVENT).and_then(|r| Role::from_u32(r as u32)) {
-                    self.heard(role);
+            match position.map_or(Plan::Sleep(WATCH), |p| self.anticipation.plan(p, begin.elapsed(), WATCH)) {
+                Plan::Spin => std::thread::yield_now(),
+                Plan::Sleep(timeout) => {
+                    let woken = self.link.wait(timeout).map_err(|_| CoupleError::Interrupted { step: self.step })?;
+                    for id in woken {
+                        if let Some(role) = id.checked_sub(HEARTBEAT_EVENT).and_then(|r| Role::from_u32(r as u32)) {
+                            self.heard(role);
+                        }
+                    }
+                    self.watch()?;
                 }
             }
-            self.watch()?;
         }
     }
 
@@ -447,7 +464,7 @@ impl Driver<'_> {
         let deadline = Instant::now() + FINISH_GRACE;
         let mut done = 0;
         while done < self.solvers.len() {
-            if self.take(|m| matches!(m, Incoming::Status(s) if s.kind == STATUS_DONE), Some(deadline))?.is_none() {
+            if self.take(|m| matches!(m, Incoming::Status(s) if s.kind == STATUS_DONE), Some(deadline), None)?.is_none() {
                 let late = self.solvers.iter().find(|s| !s.finished).map_or("a", |s| s.role.name());
                 return Err(CoupleError::Finish { role: late, timeout: FINISH_GRACE });
             }

@@ -3,6 +3,7 @@
 //! interaction forces, step commands) with the coupling (issue 4). This crate depends on no other
 //! crate of the workspace, so that an external solver needs nothing else.
 
+pub mod anticipate;
 pub mod files;
 pub mod protocol;
 pub mod record;

@@ -3,8 +3,10 @@
 //! ABORT and for the coupler's death, and report DONE or FAILED at the end. A solver adapter is
 //! its physics between these calls.
 
+use crate::anticipate::{Anticipation, Plan};
 use crate::protocol::{Command, Role, Status, COMMAND_ABORT, COMMAND_START, PROTOCOL_VERSION, STATUS_DONE, STATUS_FAILED, STATUS_READY};
 use crate::transport::{Heartbeat, Interrupted, Link, TransportError};
+use std::cell::{Cell, RefCell};
 use std::time::{Duration, Instant};
 
 /// How often a waiting solver checks that its coupler is alive: a dead coupler is noticed
@@ -39,6 +41,10 @@ pub struct Session {
     /// The coupler's START command (disk count, α, the coupler's pid).
     pub start: Command,
     _heartbeat: Heartbeat,
+    /// Recent wait lengths, keyed by position in the step: 0 for a command, 1 + k for the k-th
+    /// message awaited since the last command.
+    anticipation: RefCell<Anticipation>,
+    position: Cell<usize>,
 }
 
 impl Session {
@@ -78,7 +84,7 @@ impl Session {
             return Err((link, SessionError::Protocol(format!("the coupler speaks protocol version {}, this solver {PROTOCOL_VERSION}", start.protocol_version))));
         }
         match start.kind {
-            COMMAND_START => Ok(Self { link, start, _heartbeat: heartbeat }),
+            COMMAND_START => Ok(Self { link, start, _heartbeat: heartbeat, anticipation: RefCell::default(), position: Cell::new(1) }),
             COMMAND_ABORT => Err((link, SessionError::Aborted)),
             kind => Err((link, SessionError::Protocol(format!("expected the START command (kind {COMMAND_START}), got kind {kind}")))),
         }
@@ -86,7 +92,8 @@ impl Session {
 
     /// The coupler's next command; an ABORT is [`SessionError::Aborted`].
     pub fn next_command(&self) -> Result<Command, SessionError> {
-        let command = self.poll(|link| link.receive_command())?;
+        let command = self.poll(0, |link| link.receive_command())?;
+        self.position.set(1);
         match command.kind {
             COMMAND_ABORT => Err(SessionError::Aborted),
             _ => Ok(command),
@@ -98,7 +105,10 @@ impl Session {
     /// delivered before it: the coupler sends a command only after receiving what precedes it.)
     pub fn wait_for<T>(&self, label: &str, mut take: impl FnMut(&Link) -> Result<Option<T>, TransportError>) -> Result<T, SessionError> {
         let link = &self.link;
+        let position = self.position.get();
+        self.position.set(position + 1);
         self.poll(
+            position,
             |_| {
                 if let Some(value) = take(link)? {
                     return Ok(Some(Ok(value)));
@@ -111,15 +121,29 @@ impl Session {
         })
     }
 
-    /// Sleeps on the wake listener until `take` yields, checking the coupler every [`POLL`].
-    fn poll<T>(&self, mut take: impl FnMut(&Link) -> Result<Option<T>, TransportError>) -> Result<T, SessionError> {
+    /// Waits until `take` yields, as [`crate::anticipate`] plans for a wait at `position`:
+    /// asleep on the wake listener, or polling shortly before the message is due. The coupler is
+    /// checked every [`POLL`].
+    fn poll<T>(&self, position: usize, mut take: impl FnMut(&Link) -> Result<Option<T>, TransportError>) -> Result<T, SessionError> {
+        let begin = Instant::now();
+        let mut checked = begin;
         loop {
             if let Some(value) = take(&self.link)? {
+                self.anticipation.borrow_mut().record(position, begin.elapsed());
                 return Ok(value);
             }
-            self.link.wait(POLL)?;
-            if !alive(self.start.coupler_pid) {
-                return Err(SessionError::CouplerGone(self.start.coupler_pid));
+            let plan = self.anticipation.borrow().plan(position, begin.elapsed(), POLL);
+            match plan {
+                Plan::Spin => std::thread::yield_now(),
+                Plan::Sleep(timeout) => {
+                    self.link.wait(timeout)?;
+                }
+            }
+            if checked.elapsed() >= POLL {
+                checked = Instant::now();
+                if !alive(self.start.coupler_pid) {
+                    return Err(SessionError::CouplerGone(self.start.coupler_pid));
+                }
             }
         }
     }
