@@ -45,6 +45,8 @@ pub struct Session {
     /// message awaited since the last command.
     anticipation: RefCell<Anticipation>,
     position: Cell<usize>,
+    /// When the last wait ended.
+    waited: Cell<Instant>,
 }
 
 impl Session {
@@ -84,7 +86,7 @@ impl Session {
             return Err((link, SessionError::Protocol(format!("the coupler speaks protocol version {}, this solver {PROTOCOL_VERSION}", start.protocol_version))));
         }
         match start.kind {
-            COMMAND_START => Ok(Self { link, start, _heartbeat: heartbeat, anticipation: RefCell::default(), position: Cell::new(1) }),
+            COMMAND_START => Ok(Self { link, start, _heartbeat: heartbeat, anticipation: RefCell::default(), position: Cell::new(1), waited: Cell::new(Instant::now()) }),
             COMMAND_ABORT => Err((link, SessionError::Aborted)),
             kind => Err((link, SessionError::Protocol(format!("expected the START command (kind {COMMAND_START}), got kind {kind}")))),
         }
@@ -122,17 +124,21 @@ impl Session {
     }
 
     /// Waits until `take` yields, as [`crate::anticipate`] plans for a wait at `position`:
-    /// asleep on the wake listener, or polling shortly before the message is due. The coupler is
-    /// checked every [`POLL`].
+    /// asleep on the wake listener, or polling shortly before the message is due. A wait is
+    /// timed from this participant's last publication or the end of its previous wait,
+    /// whichever is later: the peer reacts from then on, however long this participant then
+    /// takes to wake its readers. The coupler is checked every [`POLL`].
     fn poll<T>(&self, position: usize, mut take: impl FnMut(&Link) -> Result<Option<T>, TransportError>) -> Result<T, SessionError> {
-        let begin = Instant::now();
-        let mut checked = begin;
+        let origin = self.link.published().max(self.waited.get());
+        let mut checked = Instant::now();
         loop {
             if let Some(value) = take(&self.link)? {
-                self.anticipation.borrow_mut().record(position, begin.elapsed());
+                let now = Instant::now();
+                self.anticipation.borrow_mut().record(position, now - origin);
+                self.waited.set(now);
                 return Ok(value);
             }
-            let plan = self.anticipation.borrow().plan(position, begin.elapsed(), POLL);
+            let plan = self.anticipation.borrow().plan(position, origin.elapsed(), POLL);
             match plan {
                 Plan::Spin => std::thread::yield_now(),
                 Plan::Sleep(timeout) => {

@@ -12,7 +12,8 @@ use crate::protocol::{Command, DiskForce, DiskState, ForcesHeader, ParticlesHead
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
-use std::time::Duration;
+use std::cell::Cell;
+use std::time::{Duration, Instant};
 
 /// Samples a subscriber can hold before the publisher has to wait.
 pub const BUFFER: usize = 8;
@@ -73,6 +74,8 @@ pub struct Link {
     node: Node<Ipc>,
     wake: iceoryx2::port::listener::Listener<Ipc>,
     notify: Vec<(Role, iceoryx2::port::notifier::Notifier<Ipc>)>,
+    /// When this participant last published a message (its readers react from then on).
+    published: Cell<Instant>,
     particles: Slice<ParticlesHeader, DiskState>,
     forces: Slice<ForcesHeader, DiskForce>,
     porosity: Slice<PorosityHeader, f64>,
@@ -152,7 +155,8 @@ impl Link {
         };
         let wake = event(role)?.listener_builder().create().map_err(fail("listener"))?;
         let mut notify = Vec::new();
-        for r in [Role::Coupler, Role::Granular, Role::Fluid] {
+        // The coupler last: it only records, and waking a peer may hand it the sender's core.
+        for r in [Role::Granular, Role::Fluid, Role::Coupler] {
             if r != role {
                 notify.push((r, event(r)?.notifier_builder().create().map_err(fail("notifier"))?));
             }
@@ -171,6 +175,7 @@ impl Link {
             node,
             wake,
             notify,
+            published: Cell::new(Instant::now()),
             particles,
             forces,
             porosity,
@@ -187,8 +192,9 @@ impl Link {
         })
     }
 
-    /// Wakes the readers of a message of kind `what`.
+    /// Wakes the readers of a message of kind `what`, just published.
     fn wake(&self, what: &str) -> Result<(), TransportError> {
+        self.published.set(Instant::now());
         for (role, notifier) in &self.notify {
             if readers(what).contains(role) {
                 notifier.notify_with_custom_event_id(EventId::new(self.role as usize)).map_err(fail(format!("wake {}", role.name())))?;
@@ -207,6 +213,11 @@ impl Link {
             return Err(Interrupted);
         }
         Ok(woken)
+    }
+
+    /// When this participant last published a message.
+    pub fn published(&self) -> Instant {
+        self.published.get()
     }
 
     pub fn send_command(&self, command: Command) -> Result<(), TransportError> {
