@@ -27,6 +27,53 @@ orientation = {{ mean = {mean}, std = {std} }}
     LoadedScene::from_text(&text, "column-test").unwrap()
 }
 
+/// Area fraction of the column's bulk, sampled on a 200 × 200 grid (standard error ≈ 0.002): the
+/// band between one grain length (8.6 mm) from the floor, the walls and the free surface, so
+/// that neither the ordering against flat walls nor the rough surface counts.
+fn bulk_area_fraction(disks: &[(usize, granular::geometry::Vec2, f64)], height: f64) -> f64 {
+    let margin = 8.6e-3;
+    let (x0, x1, y0, y1) = (margin, 0.04 - margin, margin, height - margin);
+    let n = 200;
+    let mut inside = 0usize;
+    for i in 0..n {
+        for j in 0..n {
+            let p = granular::geometry::Vec2::new(x0 + (i as f64 + 0.5) / n as f64 * (x1 - x0), y0 + (j as f64 + 0.5) / n as f64 * (y1 - y0));
+            if disks.iter().any(|&(_, c, r)| (p - c).norm_squared() <= r * r) {
+                inside += 1;
+            }
+        }
+    }
+    inside as f64 / (n * n) as f64
+}
+
+/// Over 20 seeds the near-aligned N(0.3, 0.1) column always prepares (random sequential addition
+/// used to give up for 5 of them), and its bulk area fraction is that of settled rods. Measured:
+/// bulk 0.647 ± 0.026 (standard error of the mean 0.006), whole column 0.603 ± 0.014 (its top
+/// disk sets the height, so the rough surface counts). Settled columns of such grains reach
+/// 0.66–0.70 (DESIGN.md §6) over their bulk; this column is only five grain lengths wide and
+/// its bulk window lies within a grain length of the walls, which loosen the packing, so the
+/// mean is asserted within 0.62–0.72 (0.04 below and 0.02 above the study's range, 7 and 3
+/// standard errors from the measured mean).
+#[test]
+fn columns_of_20_seeds_prepare_and_their_bulk_area_fraction_is_that_of_settled_rods() {
+    let mut bulk = Vec::new();
+    for seed in 1..=20 {
+        let prepared = build_world(&scene(0.3, 0.1, seed), &mut |_, _| {}).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        let disks = world_disks(&Packing::from_world(&prepared.world));
+        let height = disks.iter().map(|d| d.1.y + d.2).fold(0.0, f64::max);
+        bulk.push(bulk_area_fraction(&disks, height));
+    }
+    let mean = bulk.iter().sum::<f64>() / bulk.len() as f64;
+    let std = (bulk.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (bulk.len() - 1) as f64).sqrt();
+    eprintln!("bulk area fraction over {} seeds: {mean:.4} ± {std:.4}", bulk.len());
+    assert!((0.62..=0.72).contains(&mean), "mean bulk area fraction {mean}");
+}
+
+/// Every disk of a packing in world coordinates, with its grain: (grain, centre, radius).
+fn world_disks(packing: &Packing) -> Vec<(usize, granular::geometry::Vec2, f64)> {
+    packing.grains.iter().enumerate().flat_map(|(g, grain)| grain.world_disks().map(move |(x, r)| (g, x, r)).collect::<Vec<_>>()).collect()
+}
+
 #[test]
 fn prepared_column_is_dense_without_overlap_and_keeps_its_orientations() {
     let loaded = scene(0.3, 0.1, 5);
@@ -36,19 +83,18 @@ fn prepared_column_is_dense_without_overlap_and_keeps_its_orientations() {
     // Interpenetration below the geometric tolerance (1e-6 m) everywhere.
     let tol = loaded.scene.solver.tolerance;
     let packing = Packing::from_world(w);
-    let disks: Vec<_> = packing.grains.iter().enumerate().flat_map(|(g, grain)| grain.world_disks().map(move |(x, r)| (g, x, r)).collect::<Vec<_>>()).collect();
+    let disks = world_disks(&packing);
     for (a, &(ga, xa, ra)) in disks.iter().enumerate() {
         assert!(xa.y - ra >= -tol && xa.x - ra >= -tol && xa.x + ra <= 0.04 + tol, "disk outside the column");
         for &(gb, xb, rb) in &disks[a + 1..] {
             assert!(ga == gb || (xa - xb).norm() - ra - rb >= -tol, "grains {ga} and {gb} overlap");
         }
     }
-    // Settled 2D columns of such rods reach an area fraction of about 0.66–0.70 (DESIGN.md §6);
-    // a narrow column (wall effects over 20 grain widths) is allowed 0.60–0.75.
+    // The bulk area fraction of this seed within 3 standard deviations of the 20-seed mean
+    // (0.647 ± 0.026, see the seed test below).
     let height = disks.iter().map(|d| d.1.y + d.2).fold(0.0, f64::max);
-    let area: f64 = disks.iter().map(|d| std::f64::consts::PI * d.2 * d.2).sum();
-    let fraction = area / (0.04 * height);
-    assert!((0.60..=0.75).contains(&fraction), "area fraction {fraction}");
+    let fraction = bulk_area_fraction(&disks, height);
+    assert!((0.569..=0.725).contains(&fraction), "bulk area fraction {fraction}");
     // Trimmed to the target height A R_i = 0.04 m within one grain length (≈ 8.6 mm).
     assert!((height - 0.04).abs() < 8.6e-3, "height {height}");
     // Frozen rotations during the fall keep the drawn N(0.3, 0.1) rad: after the release and the

@@ -82,9 +82,16 @@ fn grain_count(column: &Column, height: f64) -> usize {
 
 /// Places the grains one by one at random positions in x ∈ [0, R_i], y ≥ 0, in a region tall
 /// enough for the loose fraction, rejecting overlaps. Returns the grains and the region's top.
+///
+/// The loose fraction is a target: walls exclude a band of about a grain length, and aligned
+/// grains jam earlier, so in a narrow column the last grains may find no room. A grain that
+/// finds none in [`RSA_ATTEMPTS`] attempts makes the region one grain length taller, up to
+/// twice its height (with N(0.3, 0.1) rad in a 4 cm column, 5 seeds of 20 needed it); beyond
+/// that the loose fraction is refused.
 fn random_sequential_addition(column: &Column, height: f64, rng: &mut ChaCha8Rng, path: &Path) -> Result<(Vec<PackedGrain>, f64), SceneError> {
     let n = grain_count(column, height);
-    let top = height * column.preparation.fill_fraction / column.preparation.loose_fraction;
+    let target_top = height * column.preparation.fill_fraction / column.preparation.loose_fraction;
+    let mut top = target_top;
     let orientation = Normal::new(column.orientation.mean, column.orientation.std).expect("validated: finite mean, std ≥ 0");
     let r_nominal = 0.5 * column.disk_diameter;
     let longest = column.grains.iter().map(|g| g.disks).max().unwrap_or(1) as f64 * column.disk_diameter * (1.0 + column.polydispersity);
@@ -103,11 +110,15 @@ fn random_sequential_addition(column: &Column, height: f64, rng: &mut ChaCha8Rng
         let centre = loop {
             attempt += 1;
             if attempt > RSA_ATTEMPTS {
-                return Err(SceneError::Preparation {
-                    path: path.to_path_buf(),
-                    key: "column.preparation.loose_fraction".into(),
-                    message: format!("random sequential addition could not place grain {index} of {n} without overlap in {RSA_ATTEMPTS} attempts; lower the loose fraction"),
-                });
+                if top + longest > 2.0 * target_top {
+                    return Err(SceneError::Preparation {
+                        path: path.to_path_buf(),
+                        key: "column.preparation.loose_fraction".into(),
+                        message: format!("random sequential addition could not place grain {index} of {n} without overlap in {RSA_ATTEMPTS} attempts, in a region grown to twice the height of the loose fraction; lower the loose fraction"),
+                    });
+                }
+                top += longest;
+                attempt = 1;
             }
             let c = Vec2::new(rng.random_range(half.x..=column.width - half.x), rng.random_range(half.y..=top.max(2.0 * half.y) - half.y));
             let disks: Vec<(Vec2, f64)> = local.iter().map(|&x| (c + rotate(x, angle), r)).collect();
