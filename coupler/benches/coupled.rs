@@ -1,16 +1,18 @@
 //! Coupled-step benchmark (`harness = false`): the time of one coupled step split into fluid,
 //! porosity and forces, and grains, with the solvers linked in one process (same step order,
 //! `coupler::inprocess`), against the same scene run as three processes (`coupler run`), whose
-//! difference is the cost of co-simulation (transport, recording, waking). The figures go to a
-//! JSON report.
+//! difference is the cost of co-simulation. That difference is split from the three-process
+//! run's critical path (its `summary.json`): the solvers' busy times above their in-process
+//! compute, and the transport between processes (wake-ups, reading messages). The figures go to
+//! a JSON report.
 //!
 //!     cargo build --release --workspace --bins && cargo bench -p coupler --bench coupled
 //!     cargo bench -p coupler --bench coupled -- report.json      # another report path
 //!
 //! Scene: the study's grains (d = 2.15 mm, 3- and 4-disk rods) in a column of R_i = 7.7 cm at
-//! A = 1 (1,058 disks, against the 1,066 of the reference figure) under water, on a 52 × 18 rectangle of 1,872 triangles (the size of the
-//! reference figure of issue 4), Δt = 1e-3 s with the predictor–corrector, timed over the first
-//! `STEPS` coupled steps after the preparation.
+//! A = 1 (1,054 disks, against the 1,066 of the reference figure) under water, on a 52 × 18
+//! rectangle of 1,872 triangles (the size of the reference figure of issue 4), Δt = 1e-3 s with
+//! the predictor–corrector, timed over the first `STEPS` coupled steps after the preparation.
 
 use coupler::inprocess::run_in_process;
 use coupler::scene::CoupledScene;
@@ -92,6 +94,9 @@ fn main() {
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(scratch.join("processes/summary.json")).unwrap()).unwrap();
     let three_ms = summary["wall_seconds"]["mean_step_ms"].as_f64().unwrap();
     let steps3 = summary["steps"].as_u64().unwrap();
+    // Each solver's busy time (computing, writing its messages), the coupler's turnaround and
+    // the rest, the hand-overs (coupler/src/summary.rs, CriticalPath).
+    let path = summary["critical_path_ms_per_step"].clone();
 
     let figures = json!({
         "scene": { "disks": disks, "triangles": triangles, "dt": 1e-3, "predictor_corrector": true, "steps": outcome.steps },
@@ -121,9 +126,15 @@ fn main() {
             "fluid": 1e3 * summary["wall_seconds"]["fluid"].as_f64().unwrap() / steps3 as f64,
             "grains": 1e3 * summary["wall_seconds"]["grains"].as_f64().unwrap() / steps3 as f64,
         },
+        "three_processes_critical_path_ms_per_step": path,
+        "three_processes_compute_above_in_process_ms_per_step": {
+            "fluid": path["fluid"].as_f64().unwrap_or(f64::NAN) - 1e3 * (s.fluid + s.coupling) / steps,
+            "grains": path["granular"].as_f64().unwrap_or(f64::NAN) - 1e3 * s.grains / steps,
+        },
         "three_process_steps": steps3,
         "co_simulation_overhead": (three_ms - in_process_ms) / in_process_ms,
-        "transport_ms_per_step": three_ms - in_process_ms,
+        "overhead_ms_per_step": three_ms - in_process_ms,
+        "transport_ms_per_step": path["transport"],
     });
     eprintln!("{}", serde_json::to_string_pretty(&figures).unwrap());
     if let Some(dir) = report.parent() {

@@ -64,6 +64,9 @@ pub struct Outcome {
     pub grain_seconds: f64,
     pub substeps: u64,
     pub unconverged_substeps: u64,
+    /// Wall seconds from the receipt of each step's final particles to the next STEP's
+    /// publication (the coupler's share of the critical path).
+    pub turnaround_seconds: f64,
 }
 
 /// A message of a solver that the loop waits for.
@@ -236,6 +239,7 @@ impl Driver<'_> {
         let bar = crate::progress::bar(quiet, g.max_time);
         let mut state = self.particles(0)?;
         let mut outcome = Outcome::default();
+        let busy_before = self.link.publishing().0;
         let mut next_frame = c.output_interval;
         let started = Instant::now();
         let status = loop {
@@ -274,6 +278,7 @@ impl Driver<'_> {
             crate::progress::update(&bar, state.time, self.step, started, state.kinetic_energy);
         };
         bar.finish_and_clear();
+        outcome.turnaround_seconds = (self.link.publishing().0 - busy_before).as_secs_f64();
         self.record(Recorder::end_step)?;
         outcome.status = status.into();
         outcome.steps = self.step;
@@ -334,6 +339,7 @@ impl Driver<'_> {
                     self.waited = Instant::now();
                     self.anticipation.record(p, self.waited - origin);
                 }
+                self.link.mark_ready();
                 return Ok(Some(self.queue.remove(k)));
             }
             if deadline.is_some_and(|d| Instant::now() >= d) {

@@ -155,6 +155,7 @@ pub fn run_in_process(scene: &CoupledScene, out: &Path, mut on_step: impl FnMut(
         grain_seconds: s.grains,
         substeps: coupled.stages.substeps,
         unconverged_substeps: coupled.stages.unconverged_substeps,
+        turnaround_seconds: 0.0,
     };
     Ok((outcome, coupled))
 }

@@ -22,6 +22,9 @@ pub struct CoupledSummary {
     pub r_star: Option<f64>,
     pub coupling: CouplingFigures,
     pub wall_seconds: Wall,
+    /// Where a coupled step's time goes, when the solvers report their session timing.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub critical_path_ms_per_step: Option<CriticalPath>,
     pub granular: Option<Value>,
     pub fluid: Option<Value>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -49,6 +52,30 @@ pub struct Wall {
     pub mean_step_ms: f64,
 }
 
+/// A coupled step's critical path, in ms per step: each solver's `busy` time (computing and
+/// writing its messages, from its `summary.json` `"session"`), the coupler's turnaround (final
+/// particles to the next STEP), and the rest of the step, `transport`: the hand-overs between
+/// processes (wake-ups, reading messages). The solvers compute one after the other, so the
+/// parts add up to `Wall::mean_step_ms`.
+#[derive(Clone, Debug, Serialize)]
+pub struct CriticalPath {
+    pub fluid: f64,
+    pub granular: f64,
+    pub coupler: f64,
+    pub transport: f64,
+}
+
+impl CriticalPath {
+    fn of(granular: Option<&Value>, fluid: Option<&Value>, outcome: &Outcome, immersed: bool, mean_step_ms: f64) -> Option<Self> {
+        let busy = |v: Option<&Value>| v.and_then(|v| v.pointer("/session/busy_seconds")).and_then(Value::as_f64);
+        let steps = outcome.steps.max(1) as f64;
+        let granular = 1e3 * busy(granular)? / steps;
+        let fluid = if immersed { 1e3 * busy(fluid)? / steps } else { 0.0 };
+        let coupler = 1e3 * outcome.turnaround_seconds / steps;
+        Some(Self { fluid, granular, coupler, transport: mean_step_ms - fluid - granular - coupler })
+    }
+}
+
 /// The same grains collapsing without fluid.
 #[derive(Clone, Debug, Serialize)]
 pub struct DryComparison {
@@ -69,6 +96,9 @@ impl CoupledSummary {
         let granular = read_json(&out.join("granular").join("summary.json"));
         let r_star = granular.as_ref().and_then(|g| g.get("R_star")).and_then(Value::as_f64);
         let c = &scene.coupling;
+        let fluid = read_json(&out.join("fluid").join("summary.json"));
+        let mean_step_ms = 1e3 * (outcome.fluid_seconds + outcome.grain_seconds) / (outcome.steps.max(1) as f64);
+        let critical_path_ms_per_step = CriticalPath::of(granular.as_ref(), fluid.as_ref(), outcome, scene.is_immersed(), mean_step_ms);
         Self {
             scene: scene.name.clone(),
             run: outcome.run.clone(),
@@ -89,10 +119,11 @@ impl CoupledSummary {
                 total: outcome.wall_seconds,
                 fluid: outcome.fluid_seconds,
                 grains: outcome.grain_seconds,
-                mean_step_ms: 1e3 * (outcome.fluid_seconds + outcome.grain_seconds) / (outcome.steps.max(1) as f64),
+                mean_step_ms,
             },
+            critical_path_ms_per_step,
             granular,
-            fluid: read_json(&out.join("fluid").join("summary.json")),
+            fluid,
             dry: None,
         }
     }
@@ -114,5 +145,8 @@ impl CoupledSummary {
         }
         let w = &self.wall_seconds;
         println!("  wall time {:.1} s: {:.2} ms per step ({:.1} s fluid, {:.1} s grains)", w.total, w.mean_step_ms, w.fluid, w.grains);
+        if let Some(p) = &self.critical_path_ms_per_step {
+            println!("  per step: fluid {:.2} ms, grains {:.2} ms, coupler {:.2} ms, transport {:.2} ms", p.fluid, p.granular, p.coupler, p.transport);
+        }
     }
 }

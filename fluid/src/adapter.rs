@@ -63,15 +63,16 @@ pub fn couple(options: &CoupleOptions) -> Result<(), AdapterError> {
     write_file(&options.out.join("scene.toml"), loaded.resolved_toml().as_bytes())?;
     let mesh = MeshFigures::of(&fluid);
     let coupling = Coupling::new(&fluid.mesh, settings);
-    let summary = |fluid: &crate::solver::Fluid, tally: &Tally, status: String, frames: usize| {
-        let summary = summarise(&loaded, fluid, tally, mesh, status, frames, started, None);
+    let summary = |fluid: &crate::solver::Fluid, tally: &Tally, status: String, frames: usize, session: Option<schemas::session::Timing>| {
+        let mut summary = summarise(&loaded, fluid, tally, mesh, status, frames, started, None);
+        summary.session = session;
         let text = serde_json::to_string_pretty(&summary).expect("a summary always serialises");
         write_file(&options.out.join("summary.json"), text.as_bytes())
     };
     let session = match Session::connect(&options.run, Role::Fluid, 0, mesh.nodes as u32, "grainflow fluid (P1-P1 VANS)", options.startup_timeout) {
         Ok(session) => session,
         Err(e) => {
-            let _ = summary(&fluid, &Tally::default(), format!("failed: {e}"), 0);
+            let _ = summary(&fluid, &Tally::default(), format!("failed: {e}"), 0, None);
             return Err(e.into());
         }
     };
@@ -85,7 +86,7 @@ pub fn couple(options: &CoupleOptions) -> Result<(), AdapterError> {
         }
     };
     let frame = if adapter.vtk.last_time() != Some(adapter.core.fluid.time) { adapter.vtk.write_frame(&adapter.core.fluid).err() } else { None };
-    summary(&adapter.core.fluid, &adapter.tally, status, adapter.vtk.frames())?;
+    summary(&adapter.core.fluid, &adapter.tally, status, adapter.vtk.frames(), Some(adapter.session.timing()))?;
     outcome?;
     if let Some(e) = frame {
         return Err(e.into());

@@ -102,6 +102,7 @@ pub(crate) fn summarise(loaded: &LoadedScene, fluid: &Fluid, tally: &Tally, mesh
         frames,
         wall_seconds: WallSeconds { assembly: tally.assembly, linear_solve: tally.solve, total: start.elapsed().as_secs_f64() },
         steady,
+        session: None,
     }
 }
 

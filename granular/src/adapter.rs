@@ -59,6 +59,7 @@ pub fn couple(options: &CoupleOptions) -> Result<(), AdapterError> {
     if let Err(e) = &outcome {
         adapter.session.failed(adapter.step, &e.to_string());
     }
+    grains.session = Some(adapter.session.timing());
     grains.finalize(status)?;
     if outcome.is_ok() {
         adapter.session.done(adapter.step, "finished")?;

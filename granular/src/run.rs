@@ -50,6 +50,8 @@ pub struct Participant {
     started: Instant,
     /// Sub-step forces of this step's prediction ([`Participant::predict`]), empty without one.
     pub(crate) prediction: SubstepForces,
+    /// A coupled run's session timing, for `summary.json` (set by the adapter).
+    pub session: Option<schemas::session::Timing>,
 }
 
 impl Participant {
@@ -87,6 +89,7 @@ impl Participant {
             stages: prepared.stages,
             started: Instant::now(),
             prediction: SubstepForces::default(),
+            session: None,
         })
     }
 
@@ -119,6 +122,7 @@ impl Participant {
         }
         let mut summary = summarise(&self.loaded, &self.world, &self.initial, status, self.steps, self.preparation_seconds, collapse_seconds);
         summary.preparation = self.stages.clone();
+        summary.session = self.session;
         summary.set_mobility(&Mobility::measure(&self.world, self.r_i, link_gap(&self.world)));
         let text = serde_json::to_string_pretty(&summary).expect("a summary always serialises");
         write_file(&self.out.join("summary.json"), text.as_bytes())?;
@@ -233,6 +237,7 @@ fn summarise(loaded: &LoadedScene, world: &World, initial: &Initial, status: Str
             broad_phase_rebuilds: world.broad.rebuilds,
         },
         orientation: Orientations { initial: initial.orientation.clone(), last: orientations(world, scene.output.histogram_bin) },
+        session: None,
     }
 }
 

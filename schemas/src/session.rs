@@ -45,8 +45,21 @@ pub struct Session {
     /// message awaited since the last command.
     anticipation: RefCell<Anticipation>,
     position: Cell<usize>,
-    /// When the last wait ended.
+    /// When the last wait ended, and the time spent waiting in all.
     waited: Cell<Instant>,
+    waiting: Cell<Duration>,
+}
+
+/// Where a solver's time went during a session (its `summary.json`, `"session"`): `busy` from
+/// the end of each wait (or notification) to the next publication, i.e. computing and writing
+/// its messages; `notify` waking their readers; `waiting` for the coupler's commands and the
+/// other solver's messages. Summed over the session's steps, `busy` is the solver's share of the
+/// coupled step's critical path.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Timing {
+    pub busy_seconds: f64,
+    pub notify_seconds: f64,
+    pub waiting_seconds: f64,
 }
 
 impl Session {
@@ -86,7 +99,7 @@ impl Session {
             return Err((link, SessionError::Protocol(format!("the coupler speaks protocol version {}, this solver {PROTOCOL_VERSION}", start.protocol_version))));
         }
         match start.kind {
-            COMMAND_START => Ok(Self { link, start, _heartbeat: heartbeat, anticipation: RefCell::default(), position: Cell::new(1), waited: Cell::new(Instant::now()) }),
+            COMMAND_START => Ok(Self { link, start, _heartbeat: heartbeat, anticipation: RefCell::default(), position: Cell::new(1), waited: Cell::new(Instant::now()), waiting: Cell::new(Duration::ZERO) }),
             COMMAND_ABORT => Err((link, SessionError::Aborted)),
             kind => Err((link, SessionError::Protocol(format!("expected the START command (kind {COMMAND_START}), got kind {kind}")))),
         }
@@ -130,12 +143,15 @@ impl Session {
     /// takes to wake its readers. The coupler is checked every [`POLL`].
     fn poll<T>(&self, position: usize, mut take: impl FnMut(&Link) -> Result<Option<T>, TransportError>) -> Result<T, SessionError> {
         let origin = self.link.published().max(self.waited.get());
-        let mut checked = Instant::now();
+        let begin = Instant::now();
+        let mut checked = begin;
         loop {
             if let Some(value) = take(&self.link)? {
                 let now = Instant::now();
                 self.anticipation.borrow_mut().record(position, now - origin);
                 self.waited.set(now);
+                self.waiting.set(self.waiting.get() + (now - begin));
+                self.link.mark_ready();
                 return Ok(value);
             }
             let plan = self.anticipation.borrow().plan(position, origin.elapsed(), POLL);
@@ -152,6 +168,12 @@ impl Session {
                 }
             }
         }
+    }
+
+    /// Where the session's time went so far.
+    pub fn timing(&self) -> Timing {
+        let (busy, notify) = self.link.publishing();
+        Timing { busy_seconds: busy.as_secs_f64(), notify_seconds: notify.as_secs_f64(), waiting_seconds: self.waiting.get().as_secs_f64() }
     }
 
     /// Reports a clean end after step `step`.

@@ -76,6 +76,13 @@ pub struct Link {
     notify: Vec<(Role, iceoryx2::port::notifier::Notifier<Ipc>)>,
     /// When this participant last published a message (its readers react from then on).
     published: Cell<Instant>,
+    /// When the work toward the next publication began: the end of the last wait
+    /// ([`Link::mark_ready`]) or of the last notification.
+    ready: Cell<Instant>,
+    /// Time from `ready` to each publication (computing and writing messages), and time spent
+    /// notifying readers.
+    busy: Cell<Duration>,
+    notifying: Cell<Duration>,
     particles: Slice<ParticlesHeader, DiskState>,
     forces: Slice<ForcesHeader, DiskForce>,
     porosity: Slice<PorosityHeader, f64>,
@@ -176,6 +183,9 @@ impl Link {
             wake,
             notify,
             published: Cell::new(Instant::now()),
+            ready: Cell::new(Instant::now()),
+            busy: Cell::new(Duration::ZERO),
+            notifying: Cell::new(Duration::ZERO),
             particles,
             forces,
             porosity,
@@ -194,13 +204,29 @@ impl Link {
 
     /// Wakes the readers of a message of kind `what`, just published.
     fn wake(&self, what: &str) -> Result<(), TransportError> {
-        self.published.set(Instant::now());
+        let published = Instant::now();
+        self.published.set(published);
+        self.busy.set(self.busy.get() + published.saturating_duration_since(self.ready.get()));
         for (role, notifier) in &self.notify {
             if readers(what).contains(role) {
                 notifier.notify_with_custom_event_id(EventId::new(self.role as usize)).map_err(fail(format!("wake {}", role.name())))?;
             }
         }
+        let done = Instant::now();
+        self.notifying.set(self.notifying.get() + (done - published));
+        self.ready.set(done);
         Ok(())
+    }
+
+    /// A wait for a peer just ended: the work toward the next publication starts now.
+    pub fn mark_ready(&self) {
+        self.ready.set(Instant::now());
+    }
+
+    /// Time spent working toward publications (from the end of a wait or notification to the
+    /// publication: computing and writing messages) and time spent notifying readers.
+    pub fn publishing(&self) -> (Duration, Duration) {
+        (self.busy.get(), self.notifying.get())
     }
 
     /// Sleeps until a peer wakes this participant or `timeout` passes. Returns the event ids

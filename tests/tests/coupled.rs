@@ -58,7 +58,6 @@ fn three_processes_give_the_in_process_states_bit_for_bit() {
     assert_eq!(particles, fluid);
 }
 
-/// The pids of `parent`'s children.
 #[test]
 fn an_immersed_column_gives_the_in_process_states_bit_for_bit() {
     // The same check on the first 60 steps of the 5 cm column of coupled_reference.toml (over 300
@@ -81,8 +80,18 @@ fn an_immersed_column_gives_the_in_process_states_bit_for_bit() {
     for (step, (a, b)) in recorded[1..].iter().zip(&direct).enumerate() {
         assert_eq!(schemas::protocol::bytes_of(a), schemas::protocol::bytes_of(b), "step {}", step + 1);
     }
+    // The critical path: both solvers report busy time, and what is left of the mean step for
+    // the hand-overs is positive (busy spans of the two solvers never overlap in lock-step, so
+    // a negative transport would mean time counted twice) and less than the step.
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap()).unwrap();
+    let path = &summary["critical_path_ms_per_step"];
+    let part = |k: &str| path[k].as_f64().unwrap_or_else(|| panic!("critical_path_ms_per_step.{k} in {path}"));
+    let step = summary["wall_seconds"]["mean_step_ms"].as_f64().unwrap();
+    assert!(part("fluid") > 0.0 && part("granular") > 0.0 && part("coupler") >= 0.0, "{path}");
+    assert!(part("transport") > 0.0 && part("transport") < step, "{path}, step {step} ms");
 }
 
+/// The pids of `parent`'s children.
 fn children(parent: u32) -> Vec<u32> {
     let text = std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children")).unwrap_or_default();
     text.split_whitespace().filter_map(|p| p.parse().ok()).collect()

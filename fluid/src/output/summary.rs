@@ -34,6 +34,9 @@ pub struct Summary {
     /// Steady runs only.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub steady: Option<SteadyFigures>,
+    /// Coupled runs only: where the session's time went (computing, notifying, waiting).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub session: Option<schemas::session::Timing>,
 }
 
 impl MeshFigures {

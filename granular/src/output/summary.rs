@@ -33,6 +33,9 @@ pub struct Summary {
     pub preparation: Vec<crate::scene::PreparationStage>,
     pub solver: SolverFigures,
     pub orientation: Orientations,
+    /// Coupled runs only: where the session's time went (computing, notifying, waiting).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub session: Option<schemas::session::Timing>,
 }
 
 #[derive(Clone, Copy, Debug, Serialize)]
