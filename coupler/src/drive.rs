@@ -7,7 +7,7 @@ use crate::scene::CoupledScene;
 use schemas::anticipate::{Anticipation, Plan};
 use schemas::protocol::*;
 use schemas::record::{RecordError, Recorder, RunMetadata};
-use schemas::transport::{remove_stale_nodes, Link, TransportError, HEARTBEAT_EVENT};
+use schemas::transport::{remove_stale_nodes, remove_stale_nodes_of_run, Link, TransportError, HEARTBEAT_EVENT};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -140,8 +140,17 @@ pub fn drive(scene: &CoupledScene, options: &DriveOptions, run: &str) -> Result<
         recorder.finish()?;
     }
     drop(driver);
-    remove_stale_nodes();
+    release_shared_memory(run);
     result
+}
+
+/// Removes what dead processes left in shared memory, waiting (up to a second) for the dead
+/// nodes of `run` that another process's cleanup is removing; warns about any still there.
+pub(crate) fn release_shared_memory(run: &str) {
+    let left = remove_stale_nodes_of_run(run, Duration::from_secs(1));
+    if !left.is_empty() {
+        eprintln!("warning: iceoryx2 nodes of run {run} are still in shared memory: {}", left.join(", "));
+    }
 }
 
 /// The solvers' command lines, after writing their scene files under `out`.

@@ -424,7 +424,7 @@ pub fn replay(options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
         exit,
     };
     drop(replayer);
-    remove_stale_nodes();
+    crate::drive::release_shared_memory(&report.run);
     result.map(|()| report)
 }
 

@@ -412,6 +412,37 @@ pub fn remove_stale_nodes() -> usize {
     dead.into_iter().filter(|v| v.clone().try_remove_stale_resources().is_ok()).count()
 }
 
+/// Removes the stale nodes, then waits up to `within` until no dead node of run `run` is left.
+/// Another process's cleanup (a second run starting) may hold a dead node of this run while it
+/// removes it, and our attempt on that node fails meanwhile: the run's exit waits for it, so that
+/// nothing of the run is left in shared memory once the coupler has exited. Returns the dead
+/// nodes of the run still there at `within` (normally none).
+pub fn remove_stale_nodes_of_run(run: &str, within: Duration) -> Vec<String> {
+    let deadline = Instant::now() + within;
+    loop {
+        remove_stale_nodes();
+        let left = dead_nodes_of_run(run);
+        if left.is_empty() || Instant::now() >= deadline {
+            return left;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn dead_nodes_of_run(run: &str) -> Vec<String> {
+    let suffix = format!("-{run}");
+    let mut names = Vec::new();
+    let _ = Node::<Ipc>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(v) = &state {
+            if let Some(n) = v.details().as_ref().map(|d| d.name().to_string()).filter(|n| n.ends_with(&suffix)) {
+                names.push(n);
+            }
+        }
+        CallbackProgression::Continue
+    });
+    names
+}
+
 /// Names of the live or dead nodes of run `run`.
 pub fn nodes_of_run(run: &str) -> Vec<String> {
     quiet_logs();
