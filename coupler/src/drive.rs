@@ -266,6 +266,9 @@ impl Driver<'_> {
             // while the solvers work on this step, and this step's chunk starts with the command,
             // logged at the time it was sent.
             self.link.send_command(command)?;
+            // Let a solver that polls for this command on our core run before the compression:
+            // without this, a third of the fluid's STEPs reached it 0.3 ms late (default scene).
+            std::thread::yield_now();
             self.record(Recorder::end_step)?;
             self.record(|r| r.record_command(&command, sent_ns))?;
             if self.scene.is_immersed() {

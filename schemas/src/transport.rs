@@ -162,8 +162,10 @@ impl Link {
         };
         let wake = event(role)?.listener_builder().create().map_err(fail("listener"))?;
         let mut notify = Vec::new();
-        // The coupler last: it only records, and waking a peer may hand it the sender's core.
-        for r in [Role::Granular, Role::Fluid, Role::Coupler] {
+        // In the order the readers act on a message: the fluid starts a STEP (the granular then
+        // waits for its forces), and the coupler only records. Waking a reader may hand it the
+        // sender's core, and the later readers' notifications wait for the sender's return.
+        for r in [Role::Fluid, Role::Granular, Role::Coupler] {
             if r != role {
                 notify.push((r, event(r)?.notifier_builder().create().map_err(fail("notifier"))?));
             }
