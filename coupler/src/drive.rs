@@ -4,7 +4,7 @@
 
 use crate::process::{bin_dir, Gone, Solver};
 use crate::scene::CoupledScene;
-use schemas::anticipate::{Anticipation, Plan};
+use schemas::anticipate::{Plan, Waits};
 use schemas::protocol::*;
 use schemas::record::{RecordError, Recorder, RunMetadata};
 use schemas::transport::{remove_stale_nodes, remove_stale_nodes_of_run, Link, TransportError, HEARTBEAT_EVENT};
@@ -91,10 +91,8 @@ struct Driver<'a> {
     handshake_done: bool,
     /// When the current step's forces f₀ (PREDICTED) and predicted particles arrived.
     predicted_at: [Option<Instant>; 2],
-    /// Recent lengths of the step's two waits: 0 the final forces, 1 the final particles.
-    anticipation: Anticipation,
-    /// When the last wait at a position of the step ended.
-    waited: Instant,
+    /// The step's two waits: 0 the final forces, 1 the final particles.
+    waits: Waits,
 }
 
 /// A unique run id: the services of two runs never collide.
@@ -122,7 +120,7 @@ pub fn drive(scene: &CoupledScene, options: &DriveOptions, run: &str) -> Result<
         let data = std::fs::read(&path).map_err(|source| CoupleError::Io { path: path.clone(), source })?;
         recorder.attach(key, &data)?;
     }
-    let mut driver = Driver { scene, link, recorder: Some(recorder), solvers: Vec::new(), queue: Vec::new(), step: 0, disk_count: 0, node_count: 0, handshake_done: false, predicted_at: [None; 2], anticipation: Anticipation::default(), waited: Instant::now() };
+    let mut driver = Driver { scene, link, recorder: Some(recorder), solvers: Vec::new(), queue: Vec::new(), step: 0, disk_count: 0, node_count: 0, handshake_done: false, predicted_at: [None; 2], waits: Waits::default() };
     let started = Instant::now();
     let result = driver.launch(commands, options.by_hand).and_then(|()| driver.lead(options.quiet)).and_then(|outcome| driver.finish().map(|()| outcome));
     let result = match result {
@@ -342,14 +340,12 @@ impl Driver<'_> {
     /// wait at a `position` of the step polls shortly before it is due ([`schemas::anticipate`]);
     /// the solvers are watched after every sleep.
     fn take(&mut self, wanted: impl Fn(&Incoming) -> bool, deadline: Option<Instant>, position: Option<usize>) -> Result<Option<Incoming>, CoupleError> {
-        // Timed as a solver's waits are (schemas::session::Session).
-        let origin = self.link.published().max(self.waited);
+        let origin = self.waits.origin(self.link.published());
         loop {
             self.pump()?;
             if let Some(k) = self.queue.iter().position(&wanted) {
                 if let Some(p) = position {
-                    self.waited = Instant::now();
-                    self.anticipation.record(p, self.waited - origin);
+                    self.waits.ended(p, origin);
                 }
                 self.link.mark_ready();
                 return Ok(Some(self.queue.remove(k)));
@@ -357,7 +353,7 @@ impl Driver<'_> {
             if deadline.is_some_and(|d| Instant::now() >= d) {
                 return Ok(None);
             }
-            match position.map_or(Plan::Sleep(WATCH), |p| self.anticipation.plan(p, origin.elapsed(), WATCH)) {
+            match position.map_or(Plan::Sleep(WATCH), |p| self.waits.plan(p, origin, WATCH)) {
                 Plan::Spin => std::thread::yield_now(),
                 Plan::Sleep(timeout) => {
                     let woken = self.link.wait(timeout).map_err(|_| CoupleError::Interrupted { step: self.step })?;

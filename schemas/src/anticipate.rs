@@ -14,7 +14,7 @@
 //! that is late (the message arrives while sleeping) costs the ordinary wake-up. Only timing
 //! depends on this, never a result.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Waits remembered per position.
 pub const HISTORY: usize = 8;
@@ -74,6 +74,40 @@ impl Anticipation {
     }
 }
 
+/// A participant's waits: their recent lengths by position, and when the last one ended. A wait
+/// is timed from its origin, the later of the participant's last publication and the end of its
+/// previous wait: the peer reacts from then on, however long the participant then takes to wake
+/// its readers or to begin waiting.
+#[derive(Clone, Debug)]
+pub struct Waits {
+    anticipation: Anticipation,
+    ended: Instant,
+}
+
+impl Default for Waits {
+    fn default() -> Self {
+        Self { anticipation: Anticipation::default(), ended: Instant::now() }
+    }
+}
+
+impl Waits {
+    /// The origin of a wait that begins now, given the participant's last publication.
+    pub fn origin(&self, published: Instant) -> Instant {
+        published.max(self.ended)
+    }
+
+    /// The plan for the wait at `position` timed from `origin` ([`Anticipation::plan`]).
+    pub fn plan(&self, position: usize, origin: Instant, idle: Duration) -> Plan {
+        self.anticipation.plan(position, origin.elapsed(), idle)
+    }
+
+    /// The wait at `position` timed from `origin` has just ended.
+    pub fn ended(&mut self, position: usize, origin: Instant) {
+        self.ended = Instant::now();
+        self.anticipation.record(position, self.ended - origin);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -116,5 +150,17 @@ mod tests {
             a.record(0, ms(4.0));
         }
         assert_eq!(a.plan(0, Duration::ZERO, IDLE), Plan::Sleep(ms(4.0) - LEAD));
+    }
+
+    #[test]
+    fn a_wait_is_timed_from_the_later_of_the_last_publication_and_the_previous_wait() {
+        let mut waits = Waits::default();
+        let before = Instant::now() - ms(5.0);
+        let origin = waits.origin(before);
+        assert!(origin > before, "a wait that ended after the publication is the origin");
+        waits.ended(1, origin);
+        let after = Instant::now() + ms(1.0);
+        assert_eq!(waits.origin(after), after);
+        assert!(matches!(waits.plan(1, after, IDLE), Plan::Spin), "the recorded wait was shorter than the lead");
     }
 }

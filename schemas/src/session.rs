@@ -3,7 +3,7 @@
 //! ABORT and for the coupler's death, and report DONE or FAILED at the end. A solver adapter is
 //! its physics between these calls.
 
-use crate::anticipate::{Anticipation, Plan};
+use crate::anticipate::{Plan, Waits};
 use crate::protocol::{Command, Role, Status, COMMAND_ABORT, COMMAND_START, PROTOCOL_VERSION, STATUS_DONE, STATUS_FAILED, STATUS_READY};
 use crate::transport::{Heartbeat, Interrupted, Link, TransportError};
 use std::cell::{Cell, RefCell};
@@ -41,12 +41,10 @@ pub struct Session {
     /// The coupler's START command (disk count, α, the coupler's pid).
     pub start: Command,
     _heartbeat: Heartbeat,
-    /// Recent wait lengths, keyed by position in the step: 0 for a command, 1 + k for the k-th
-    /// message awaited since the last command.
-    anticipation: RefCell<Anticipation>,
+    /// Recent waits, keyed by position in the step: 0 for a command, 1 + k for the k-th
+    /// message awaited since the last command; and the time spent waiting in all.
+    waits: RefCell<Waits>,
     position: Cell<usize>,
-    /// When the last wait ended, and the time spent waiting in all.
-    waited: Cell<Instant>,
     waiting: Cell<Duration>,
 }
 
@@ -99,7 +97,7 @@ impl Session {
             return Err((link, SessionError::Protocol(format!("the coupler speaks protocol version {}, this solver {PROTOCOL_VERSION}", start.protocol_version))));
         }
         match start.kind {
-            COMMAND_START => Ok(Self { link, start, _heartbeat: heartbeat, anticipation: RefCell::default(), position: Cell::new(1), waited: Cell::new(Instant::now()), waiting: Cell::new(Duration::ZERO) }),
+            COMMAND_START => Ok(Self { link, start, _heartbeat: heartbeat, waits: RefCell::default(), position: Cell::new(1), waiting: Cell::new(Duration::ZERO) }),
             COMMAND_ABORT => Err((link, SessionError::Aborted)),
             kind => Err((link, SessionError::Protocol(format!("expected the START command (kind {COMMAND_START}), got kind {kind}")))),
         }
@@ -137,24 +135,20 @@ impl Session {
     }
 
     /// Waits until `take` yields, as [`crate::anticipate`] plans for a wait at `position`:
-    /// asleep on the wake listener, or polling shortly before the message is due. A wait is
-    /// timed from this participant's last publication or the end of its previous wait,
-    /// whichever is later: the peer reacts from then on, however long this participant then
-    /// takes to wake its readers. The coupler is checked every [`POLL`].
+    /// asleep on the wake listener, or polling shortly before the message is due. The coupler
+    /// is checked every [`POLL`].
     fn poll<T>(&self, position: usize, mut take: impl FnMut(&Link) -> Result<Option<T>, TransportError>) -> Result<T, SessionError> {
-        let origin = self.link.published().max(self.waited.get());
+        let origin = self.waits.borrow().origin(self.link.published());
         let begin = Instant::now();
         let mut checked = begin;
         loop {
             if let Some(value) = take(&self.link)? {
-                let now = Instant::now();
-                self.anticipation.borrow_mut().record(position, now - origin);
-                self.waited.set(now);
-                self.waiting.set(self.waiting.get() + (now - begin));
+                self.waits.borrow_mut().ended(position, origin);
+                self.waiting.set(self.waiting.get() + begin.elapsed());
                 self.link.mark_ready();
                 return Ok(value);
             }
-            let plan = self.anticipation.borrow().plan(position, origin.elapsed(), POLL);
+            let plan = self.waits.borrow().plan(position, origin, POLL);
             match plan {
                 Plan::Spin => std::thread::yield_now(),
                 Plan::Sleep(timeout) => {
