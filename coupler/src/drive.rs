@@ -76,8 +76,8 @@ enum Incoming {
     Forces(ForcesHeader),
 }
 
-/// Longest sleep between two checks of the solvers.
-const WATCH: Duration = Duration::from_millis(100);
+/// Longest sleep on the listener between two checks of the solvers (the replay's too).
+pub(crate) const WATCH: Duration = Duration::from_millis(100);
 
 struct Driver<'a> {
     scene: &'a CoupledScene,

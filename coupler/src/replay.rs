@@ -86,8 +86,6 @@ use std::time::{Duration, Instant};
 const FINISH_GRACE: Duration = Duration::from_secs(30);
 /// How long it may take to exit after an ABORT.
 const ABORT_GRACE: Duration = Duration::from_millis(500);
-/// The wait on the listener: the liveness checks run at least this often.
-const POLL: Duration = Duration::from_millis(100);
 /// Least time a live solver may spend without publishing an awaited message.
 const MIN_STALL: Duration = Duration::from_secs(30);
 
@@ -503,7 +501,7 @@ impl Replayer<'_> {
             if self.satisfied(need) {
                 return Ok(());
             }
-            let woken = self.link.wait(POLL).map_err(|_| CoupleError::Interrupted { step: self.step() })?;
+            let woken = self.link.wait(crate::drive::WATCH).map_err(|_| CoupleError::Interrupted { step: self.step() })?;
             if woken.contains(&(HEARTBEAT_EVENT + self.role as usize)) {
                 self.solver.last_heard = Instant::now();
             }
