@@ -120,6 +120,14 @@ fn negative_tolerance_is_rejected() {
 }
 
 #[test]
+fn normal_residual_outside_the_unit_interval_is_rejected() {
+    for value in ["0.0", "1.5"] {
+        let text = format!("{}\n[solver]\nnormal_residual = {value}\n", tiny_column_text());
+        assert_scene_error("normal_residual", &text, &["key `solver.normal_residual`", "expected a fraction of the velocity tolerance in (0, 1]"]);
+    }
+}
+
+#[test]
 fn fractions_not_summing_to_one_are_rejected() {
     let text = replace_once(
         &tiny_column_text(),

@@ -25,6 +25,16 @@ pub struct SolverSettings {
     pub tolerance: f64,
     /// Work cap: at most this many local solves per contact before reporting non-convergence.
     pub max_work_per_contact: usize,
+    /// Fraction of the velocity tolerance (tolerance/2)/Δt that a contact's normal drift may
+    /// reach before the contact is relaxed again (its tangential drift may reach the whole
+    /// tolerance); in (0, 1]. Queue only (a sweep stops once no relative velocity changes by more
+    /// than the tolerance). See [`NORMAL_RESIDUAL`].
+    #[serde(default = "default_normal_residual")]
+    pub normal_residual: f64,
+}
+
+fn default_normal_residual() -> f64 {
+    NORMAL_RESIDUAL
 }
 
 /// What one contact solve did.
@@ -51,8 +61,8 @@ pub fn solve_contacts(contacts: &mut [Contact], bodies: &mut Bodies, dt: f64, se
     let cap = (settings.max_work_per_contact as u64).saturating_mul(contacts.len() as u64);
     let friction = contacts.iter().any(|c| c.mu > 0.0);
     match (settings.method, friction) {
-        (SolverMethod::Queue, true) => relax_queue::<true>(contacts, bodies, tol_velocity, cap),
-        (SolverMethod::Queue, false) => relax_queue::<false>(contacts, bodies, tol_velocity, cap),
+        (SolverMethod::Queue, true) => relax_queue::<true>(contacts, bodies, tol_velocity, settings.normal_residual * tol_velocity, cap),
+        (SolverMethod::Queue, false) => relax_queue::<false>(contacts, bodies, tol_velocity, settings.normal_residual * tol_velocity, cap),
         (SolverMethod::Sweep, true) => relax_sweeps::<true>(contacts, bodies, tol_velocity, cap),
         (SolverMethod::Sweep, false) => relax_sweeps::<false>(contacts, bodies, tol_velocity, cap),
     }
@@ -113,28 +123,34 @@ fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies) -> f64 
 const OSCILLATING_AFTER: u8 = 4;
 const RELAXATION: f64 = 0.5;
 
-/// Fraction of the velocity tolerance that a contact's normal drift may reach before the contact
-/// is queued again (its tangential drift may reach the whole tolerance). Normal residuals add up
-/// coherently along the load paths of a pile (all contacts of a column under gravity lag the same
-/// way), so a pile whose every contact sits near the full tolerance keeps a whole-pile motion of
-/// about L (tolerance/2)/Δt over L layers; tangential residuals do not stack that way. Measured
-/// with 1: the 8-row heap of tests/physics.rs rests at KE/m 3.2e-5 J/kg (its bound 3.2e-5, the
-/// previous bound-based rule 2.2e-6) and the bench's settled 3k-disk pile needs 86 local solves
-/// per contact at Δt = 1e-3 s; with 1/2: 6.1e-6 J/kg and 4.8, at no extra cost in the coupled
-/// bench. The stop stays within the tolerance: this only queues contacts earlier.
-const NORMAL_REQUEUE: f64 = 0.5;
+/// Default of [`SolverSettings::normal_residual`]. Normal residuals add up coherently along the
+/// load paths of a pile (all contacts of a column under gravity lag the same way), so a pile whose
+/// every contact sits near the full tolerance keeps a whole-pile motion of about
+/// L (tolerance/2)/Δt over L layers; tangential residuals do not stack that way. Measured with 1:
+/// the 8-row heap of tests/physics.rs rests at KE/m 3.2e-5 J/kg (its bound 3.2e-5, the previous
+/// bound-based rule 2.2e-6) and the bench's settled 3k-disk pile needs 86 local solves per
+/// contact at Δt = 1e-3 s; with 1/2: 6.1e-6 J/kg and 4.8, at no extra cost in the coupled bench.
+/// The stop stays within the tolerance: this only queues contacts earlier.
+///
+/// Deep piles still do not rest at 1/2: a lattice pile of 3k disks (60 layers) keeps bouncing at
+/// KE/m 3e-5 to 2e-4 J/kg, grains leaving their supports at up to 4e-2 m/s, for as long as it
+/// was run (1 s), at 7 local solves per contact and step; 10k disks at 14. At 0.03 both come to
+/// rest (KE/m 1e-9 J/kg within 0.4 s) and a step costs 1.0 to 1.1 local solves per contact, but
+/// the study's A = 2 dry collapse then costs 8.6 times as much (161 s against 18.8 s), so 1/2
+/// stays the default and a quasi-static scene chooses the smaller value (examples/reference.toml).
+pub const NORMAL_RESIDUAL: f64 = 0.5;
 
 /// Queue-driven Gauss–Seidel (Constant et al. 2018): every contact starts in a FIFO; a popped
 /// contact is relaxed exactly. Each relaxation changes its bodies' velocities by (Δu, Δω), which
 /// changes the relative velocity of every other contact o of those bodies by exactly
 /// ΔU_o = H_o (Δu, Δω); these changes accumulate per contact, with their signs, since its own last
 /// relaxation, and a contact is queued again once its accumulated change exceeds the velocity
-/// tolerance (tolerance/2)/Δt in either component ([`NORMAL_REQUEUE`] of it in the normal one).
+/// tolerance (tolerance/2)/Δt in either component ([`SolverSettings::normal_residual`] of it in the normal one).
 /// When the queue empties, every contact's relative velocity is within that tolerance of one
 /// that satisfies its law, i.e. every law holds to within half the geometric tolerance in
 /// position over the step. (Accumulating the signs keeps changes that cancel, from the two sides
 /// of a grain say, from counting twice.)
-fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, tol: f64, cap: u64) -> SolveReport {
+fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, tol: f64, tol_normal: f64, cap: u64) -> SolveReport {
     let adjacency = Adjacency::new(contacts, bodies);
     let mut queue: VecDeque<u32> = (0..contacts.len() as u32).collect();
     let mut queued = vec![true; contacts.len()];
@@ -193,7 +209,7 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
                 if FRICTION {
                     d[1] += du.dot(&perp(row.n)) + dw * row.ct;
                 }
-                if (d[0].abs() > NORMAL_REQUEUE * tol || d[1].abs() > tol) && !queued[o] {
+                if (d[0].abs() > tol_normal || d[1].abs() > tol) && !queued[o] {
                     queued[o] = true;
                     queue.push_back(row.contact);
                 }

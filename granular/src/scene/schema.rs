@@ -80,11 +80,14 @@ pub struct SolverSection {
     pub alert_distance: Option<f64>,
     /// A non-converged sub-step is redone as two half steps, at most this many times in a row.
     pub max_halvings: u32,
+    /// Fraction of the velocity tolerance a contact's normal residual may reach, in (0, 1]
+    /// ([`crate::dynamics::NORMAL_RESIDUAL`]).
+    pub normal_residual: f64,
 }
 
 impl Default for SolverSection {
     fn default() -> Self {
-        Self { method: SolverMethod::Queue, tolerance: 1e-6, max_work_per_contact: 300, alert_distance: None, max_halvings: 4 }
+        Self { method: SolverMethod::Queue, tolerance: 1e-6, max_work_per_contact: 300, alert_distance: None, max_halvings: 4, normal_residual: crate::dynamics::NORMAL_RESIDUAL }
     }
 }
 
@@ -243,6 +246,7 @@ impl Scene {
             positive("solver.alert_distance", alert)?;
         }
         check(path, "solver.max_halvings", s.max_halvings, s.max_halvings <= 20, "an integer <= 20")?;
+        check(path, "solver.normal_residual", s.normal_residual, s.normal_residual > 0.0 && s.normal_residual <= 1.0, "a fraction of the velocity tolerance in (0, 1]")?;
         let m = &self.materials;
         positive("materials.grain_density", m.grain_density)?;
         non_negative("materials.grain_grain_friction", m.grain_grain_friction)?;
