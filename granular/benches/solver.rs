@@ -19,7 +19,7 @@
 //! of a row joined rigidly (near-collinear 3-disk rods, aspect ratio ≈ 3); "disks" are the same
 //! disks as single grains, so both kinds of pile have the same geometry.
 
-use granular::dynamics::{solve_contacts, Bodies, Contact, SolverMethod, SolverSettings, NORMAL_RESIDUAL};
+use granular::dynamics::{solve_contacts, Bodies, Contact, SolverMethod, SolverSettings, NORMAL_RESIDUAL, RELATIVE_RESIDUAL};
 use granular::geometry::Vec2;
 use granular::pipeline::{FrictionTable, World, WorldSettings};
 use granular::run::{run, RunOptions};
@@ -246,9 +246,9 @@ fn method_name(m: SolverMethod) -> &'static str {
     }
 }
 
-fn world_settings(method: SolverMethod, normal_residual: f64) -> WorldSettings {
+fn world_settings(method: SolverMethod, relative_residual: f64) -> WorldSettings {
     WorldSettings {
-        solver: SolverSettings { method, tolerance: TOLERANCE, max_work_per_contact: 2000, normal_residual },
+        solver: SolverSettings { method, tolerance: TOLERANCE, max_work_per_contact: 2000, normal_residual: NORMAL_RESIDUAL, relative_residual },
         // The scenes' default alert distance: the largest radius.
         alert_distance: R0 * (1.0 + JITTER),
         max_halvings: 4,
@@ -259,13 +259,13 @@ fn world_settings(method: SolverMethod, normal_residual: f64) -> WorldSettings {
 
 /// A world with the pile's disks as clumps or single disks, a floor and two walls. The disks
 /// keep the pile's order.
-fn pile_world(pile: &Pile, grains: Grains, friction: bool, method: SolverMethod, normal_residual: f64) -> World {
+fn pile_world(pile: &Pile, grains: Grains, friction: bool, method: SolverMethod, relative_residual: f64) -> World {
     let mut table = FrictionTable::new(2);
     if friction {
         table.set(GRAIN, GRAIN, MU_GRAIN);
         table.set(GRAIN, WALL, MU_WALL);
     }
-    let mut w = World::empty(table, Vec2::new(0.0, -G), world_settings(method, normal_residual));
+    let mut w = World::empty(table, Vec2::new(0.0, -G), world_settings(method, relative_residual));
     let h = 2.0 * pile.height;
     w.add_wall(Vec2::new(0.0, 0.0), Vec2::new(pile.width, 0.0), WALL);
     w.add_wall(Vec2::new(0.0, 0.0), Vec2::new(0.0, h), WALL);
@@ -384,7 +384,7 @@ fn contact_solve_throughput(start: &Instant) -> Value {
     let dt = CONTROL_DT;
     let pile = lattice(THROUGHPUT_DISKS);
     progress!(start, "throughput: settling the {}-disk pile as friction clumps ({} steps at dt = {:.1e} s after {} at {:.1e} s)", pile.centres.len(), THROUGHPUT_SETTLE_STEPS / 2, dt, THROUGHPUT_SETTLE_STEPS / 2, STEP_DT);
-    let mut base = pile_world(&pile, Grains::Clumps3, true, SolverMethod::Queue, NORMAL_RESIDUAL);
+    let mut base = pile_world(&pile, Grains::Clumps3, true, SolverMethod::Queue, RELATIVE_RESIDUAL);
     let s1 = steps(&mut base, THROUGHPUT_SETTLE_STEPS / 2, STEP_DT);
     let s2 = steps(&mut base, THROUGHPUT_SETTLE_STEPS / 2, dt);
     progress!(start, "throughput: settled in {:.1} s, KE/m = {:.2e} J/kg", s1.seconds.iter().chain(&s2.seconds).sum::<f64>(), base.specific_kinetic_energy());
@@ -395,7 +395,7 @@ fn contact_solve_throughput(start: &Instant) -> Value {
     for (grains, friction) in [(Grains::Clumps3, true), (Grains::Clumps3, false), (Grains::Disks, true), (Grains::Disks, false)] {
         // The variant's own force network over a few steps from the common geometry, then the
         // problem of its next step, solved by each method from the same warm start.
-        let mut w = pile_world(&geometry, grains, friction, SolverMethod::Queue, NORMAL_RESIDUAL);
+        let mut w = pile_world(&geometry, grains, friction, SolverMethod::Queue, RELATIVE_RESIDUAL);
         let warm = steps(&mut w, THROUGHPUT_WARMUP_STEPS, dt);
         let (bodies, contacts) = next_problem(&w, dt);
         for method in [SolverMethod::Queue, SolverMethod::Sweep] {
@@ -508,11 +508,11 @@ struct SizePlan {
 
 fn step_plan(quick: bool) -> Vec<SizePlan> {
     let all = [
-        SizePlan { disks: 1_000, settle: 300, min_settle: 300, settle_budget: 60.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
-        SizePlan { disks: 3_000, settle: 300, min_settle: 300, settle_budget: 60.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
-        SizePlan { disks: 10_000, settle: 300, min_settle: 150, settle_budget: 40.0, measure: 40, min_measure: 20, measure_budget: 20.0 },
-        SizePlan { disks: 30_000, settle: 150, min_settle: 60, settle_budget: 80.0, measure: 30, min_measure: 20, measure_budget: 25.0 },
-        SizePlan { disks: 100_000, settle: 80, min_settle: 20, settle_budget: 200.0, measure: 20, min_measure: 10, measure_budget: 40.0 },
+        SizePlan { disks: 1_000, settle: 400, min_settle: 400, settle_budget: 60.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
+        SizePlan { disks: 3_000, settle: 400, min_settle: 400, settle_budget: 60.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
+        SizePlan { disks: 10_000, settle: 400, min_settle: 400, settle_budget: 120.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
+        SizePlan { disks: 30_000, settle: 400, min_settle: 200, settle_budget: 200.0, measure: 40, min_measure: 20, measure_budget: 30.0 },
+        SizePlan { disks: 100_000, settle: 400, min_settle: 100, settle_budget: 400.0, measure: 30, min_measure: 10, measure_budget: 60.0 },
     ];
     all.into_iter().filter(|p| !quick || p.disks <= 10_000).collect()
 }
@@ -590,7 +590,7 @@ fn step_time_vs_disks(start: &Instant, quick: bool, report: &mut Value, out: &Pa
     let mut control = Vec::new();
     for plan in step_plan(quick) {
         let pile = lattice(plan.disks);
-        let mut w = pile_world(&pile, Grains::Clumps3, true, SolverMethod::Queue, NORMAL_RESIDUAL);
+        let mut w = pile_world(&pile, Grains::Clumps3, true, SolverMethod::Queue, RELATIVE_RESIDUAL);
         let lattice_min_gap = min_gap(&w);
         progress!(start, "step time: {} disks ({} clumps), settling {} steps at dt = {STEP_DT:.1e} s (at least {}, within {:.0} s)", w.disks.len(), dynamic_bodies(&w), plan.settle, plan.min_settle, plan.settle_budget);
         let settle = steps_within(&mut w, plan.min_settle, plan.settle, plan.settle_budget, STEP_DT, Some((start, "step time: settling")));
@@ -635,53 +635,46 @@ fn step_time_vs_disks(start: &Instant, quick: bool, report: &mut Value, out: &Pa
     progress!(start, "step time: exponent b = {:.3} (n log n reference {:.3}); local solves exponent {:.3}", f["b"].as_f64().unwrap_or(f64::NAN), f["b_n_log_n_reference"].as_f64().unwrap_or(f64::NAN), f["b_local_solves"].as_f64().unwrap_or(f64::NAN));
 }
 
-/// The quasi-static setting of the solver (examples/reference.toml, `solver.normal_residual`).
-const QUASI_STATIC: f64 = 0.03;
-/// Steps of 2.5e-4 s to settle at it (0.4 s: the 3k- and 10k-disk piles rest by then) and to
-/// measure.
-const QUASI_STATIC_SETTLE: usize = 1600;
-const QUASI_STATIC_MEASURE: usize = 50;
+/// Sizes and settling steps of 2.5e-4 s of the comparison at a fixed normal residual.
+const FIXED_MAX_DISKS: usize = 10_000;
+const FIXED_SETTLE: usize = 300;
+const FIXED_MEASURE: usize = 50;
 
-/// The step time of the same lattice piles with `normal_residual` = QUASI_STATIC, settled long
-/// enough to rest: the per-step cost of a settled pile, against the number of disks.
-fn step_time_quasi_static(start: &Instant, quick: bool, report: &mut Value, out: &Path) {
+/// The same lattice piles with the normal residual fixed at its upper bound (`relative_residual`
+/// = 0, the solver before the relative criterion): they never come to rest.
+fn step_time_fixed_residual(start: &Instant, report: &mut Value, out: &Path) {
     let mut points = Vec::new();
-    for plan in step_plan(quick) {
+    for plan in step_plan(true).into_iter().filter(|p| p.disks <= FIXED_MAX_DISKS) {
         let pile = lattice(plan.disks);
-        let mut w = pile_world(&pile, Grains::Clumps3, true, SolverMethod::Queue, QUASI_STATIC);
+        let mut w = pile_world(&pile, Grains::Clumps3, true, SolverMethod::Queue, 0.0);
         let lattice_min_gap = min_gap(&w);
-        progress!(start, "quasi-static step time: {} disks, settling {QUASI_STATIC_SETTLE} steps at dt = {STEP_DT:.1e} s", w.disks.len());
-        let settle = steps_within(&mut w, QUASI_STATIC_SETTLE, QUASI_STATIC_SETTLE, f64::INFINITY, STEP_DT, Some((start, "quasi-static: settling")));
-        let settle_info = json!({ "steps": QUASI_STATIC_SETTLE, "dt_s": STEP_DT, "simulated_seconds": QUASI_STATIC_SETTLE as f64 * STEP_DT, "wall_seconds": settle.seconds.iter().sum::<f64>(), "local_solves": settle.local_solves, "retried_sub_steps": settle.retries, "unconverged_sub_steps": settle.unconverged });
-        let run = steps(&mut w, QUASI_STATIC_MEASURE, STEP_DT);
+        let settle = steps(&mut w, FIXED_SETTLE, STEP_DT);
+        let settle_info = json!({ "steps": FIXED_SETTLE, "dt_s": STEP_DT, "simulated_seconds": FIXED_SETTLE as f64 * STEP_DT, "wall_seconds": settle.seconds.iter().sum::<f64>(), "local_solves": settle.local_solves });
+        let run = steps(&mut w, FIXED_MEASURE, STEP_DT);
         let p = point(&w, &pile, lattice_min_gap, true, settle_info, &run, STEP_DT);
         progress!(
             start,
-            "quasi-static step time: {} disks: {:.3} ms/step (median {:.3}), {:.2} local solves/contact, KE/m = {:.2e} J/kg; settling took {:.1} s",
+            "fixed normal residual: {} disks: {:.3} ms/step, {:.2} local solves/contact, KE/m = {:.2e} J/kg",
             w.disks.len(),
             p["seconds_per_step"].as_f64().unwrap_or(0.0) * 1e3,
-            p["seconds_per_step_median"].as_f64().unwrap_or(0.0) * 1e3,
             p["local_solves_per_contact"].as_f64().unwrap_or(0.0),
-            w.specific_kinetic_energy(),
-            settle.seconds.iter().sum::<f64>()
+            w.specific_kinetic_energy()
         );
         points.push(p);
-        report["step_time_vs_disks_quasi_static"] = json!({
-            "description": format!("As step_time_vs_disks, with the solver's quasi-static setting normal_residual = {QUASI_STATIC} (default {NORMAL_RESIDUAL}), after {QUASI_STATIC_SETTLE} settling steps of {STEP_DT} s: the piles rest (see specific_kinetic_energy_J_per_kg), which at the default setting they never do."),
-            "normal_residual": QUASI_STATIC,
+        report["step_time_vs_disks_fixed_residual"] = json!({
+            "description": format!("As step_time_vs_disks up to {FIXED_MAX_DISKS} disks, with the normal residual fixed at normal_residual = {NORMAL_RESIDUAL} of the velocity tolerance (relative_residual = 0, the solver before its relative criterion): {FIXED_SETTLE} settling steps, then {FIXED_MEASURE} measured; the piles keep bouncing (specific_kinetic_energy_J_per_kg)."),
+            "relative_residual": 0.0,
             "dt_s": STEP_DT,
             "points": points,
             "fit": fit(&points),
         });
         write_report(out, report);
     }
-    let f = &report["step_time_vs_disks_quasi_static"]["fit"];
-    progress!(start, "quasi-static step time: exponent b = {:.3} (n log n reference {:.3})", f["b"].as_f64().unwrap_or(f64::NAN), f["b_n_log_n_reference"].as_f64().unwrap_or(f64::NAN));
 }
 
 fn step_section(points: &[Value], control: &[Value]) -> Value {
     json!({
-        "description": "Mean wall time of one World::advance(dt) with n_sub = 1 (checked: max_substeps) on a lattice pile after settling steps at the same dt (fewer for the big piles, within a wall-time budget: see each point's settle and specific_kinetic_energy; the big piles are still compacting, and at the default normal_residual no pile comes to rest: they keep bouncing at KE/m 3e-5 to 8e-4 J/kg, see step_time_vs_disks_quasi_static). One thread.",
+        "description": "Mean wall time of one World::advance(dt) with n_sub = 1 (checked: max_substeps) on a lattice pile after settling steps at the same dt (fewer for the big piles, within a wall-time budget: see each point's settle and specific_kinetic_energy; with the solver's default settings (relative_residual = 0.01, under which the piles rest: see specific_kinetic_energy; at a fixed normal residual they do not, see step_time_vs_disks_fixed_residual). One thread.",
         "grains": "3-disk clumps (three consecutive lattice disks of a row joined rigidly), friction 0.9 grain-grain, 0.3 grain-wall, queue solver, tolerance 1e-6 m",
         "pile": "roughly square triangular lattice between a floor and two walls (width ≈ height), radius 1.075e-3 m ± 5% deterministic jitter, horizontal spacing 2 r_max + 1e-7 m, each disk 1e-7 m above its highest support (other supports within the jitter, ≤ 0.2 mm): the pile compacts slightly while it settles",
         "dt_s": STEP_DT,
@@ -786,7 +779,7 @@ fn main() {
     write_report(&opts.out, &report);
 
     step_time_vs_disks(&start, opts.quick, &mut report, &opts.out);
-    step_time_quasi_static(&start, opts.quick, &mut report, &opts.out);
+    step_time_fixed_residual(&start, &mut report, &opts.out);
 
     report["study_columns"] = if opts.columns {
         study_columns(&start)

@@ -128,6 +128,12 @@ fn normal_residual_outside_the_unit_interval_is_rejected() {
 }
 
 #[test]
+fn negative_relative_residual_is_rejected() {
+    let text = format!("{}\n[solver]\nrelative_residual = -0.01\n", tiny_column_text());
+    assert_scene_error("relative_residual", &text, &["key `solver.relative_residual`", "expected a finite value >= 0", "found -0.01"]);
+}
+
+#[test]
 fn fractions_not_summing_to_one_are_rejected() {
     let text = replace_once(
         &tiny_column_text(),

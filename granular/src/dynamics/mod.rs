@@ -8,4 +8,4 @@ mod solver;
 pub use bodies::{BodyKind, Bodies, Disks, Segments};
 pub use contact::{Contact, ContactKey};
 pub use local::{solve_local, LocalProblem};
-pub use solver::{solve_contacts, SolveReport, NORMAL_RESIDUAL, SolverMethod, SolverSettings};
+pub use solver::{solve_contacts, SolveReport, NORMAL_RESIDUAL, RELATIVE_RESIDUAL, REST_RESIDUAL, SolverMethod, SolverSettings};

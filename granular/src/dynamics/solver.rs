@@ -31,10 +31,19 @@ pub struct SolverSettings {
     /// than the tolerance). See [`NORMAL_RESIDUAL`].
     #[serde(default = "default_normal_residual")]
     pub normal_residual: f64,
+    /// Relative accuracy η of the normal law: the normal residual is held to η times the RMS
+    /// speed of the grains, within [`REST_RESIDUAL`] and `normal_residual` times the velocity
+    /// tolerance; ≥ 0 (0: always `normal_residual`). See [`RELATIVE_RESIDUAL`].
+    #[serde(default = "default_relative_residual")]
+    pub relative_residual: f64,
 }
 
 fn default_normal_residual() -> f64 {
     NORMAL_RESIDUAL
+}
+
+fn default_relative_residual() -> f64 {
+    RELATIVE_RESIDUAL
 }
 
 /// What one contact solve did.
@@ -58,11 +67,12 @@ pub fn solve_contacts(contacts: &mut [Contact], bodies: &mut Bodies, dt: f64, se
         c.closing_rate = c.gap.signum() * (c.gap.abs() - half).max(0.0) / dt;
     }
     let tol_velocity = half / dt;
+    let normal = normal_residual(bodies, tol_velocity, settings);
     let cap = (settings.max_work_per_contact as u64).saturating_mul(contacts.len() as u64);
     let friction = contacts.iter().any(|c| c.mu > 0.0);
     match (settings.method, friction) {
-        (SolverMethod::Queue, true) => relax_queue::<true>(contacts, bodies, tol_velocity, settings.normal_residual * tol_velocity, cap),
-        (SolverMethod::Queue, false) => relax_queue::<false>(contacts, bodies, tol_velocity, settings.normal_residual * tol_velocity, cap),
+        (SolverMethod::Queue, true) => relax_queue::<true>(contacts, bodies, tol_velocity, normal, cap),
+        (SolverMethod::Queue, false) => relax_queue::<false>(contacts, bodies, tol_velocity, normal, cap),
         (SolverMethod::Sweep, true) => relax_sweeps::<true>(contacts, bodies, tol_velocity, cap),
         (SolverMethod::Sweep, false) => relax_sweeps::<false>(contacts, bodies, tol_velocity, cap),
     }
@@ -132,13 +142,43 @@ const RELAXATION: f64 = 0.5;
 /// contact at Δt = 1e-3 s; with 1/2: 6.1e-6 J/kg and 4.8, at no extra cost in the coupled bench.
 /// The stop stays within the tolerance: this only queues contacts earlier.
 ///
-/// Deep piles still do not rest at 1/2: a lattice pile of 3k disks (60 layers) keeps bouncing at
-/// KE/m 3e-5 to 2e-4 J/kg, grains leaving their supports at up to 4e-2 m/s, for as long as it
-/// was run (1 s), at 7 local solves per contact and step; 10k disks at 14. At 0.03 both come to
-/// rest (KE/m 1e-9 J/kg within 0.4 s) and a step costs 1.0 to 1.1 local solves per contact, but
-/// the study's A = 2 dry collapse then costs 8.6 times as much (161 s against 18.8 s), so 1/2
-/// stays the default and a quasi-static scene chooses the smaller value (examples/reference.toml).
+/// Deep piles still do not rest at 1/2 alone ([`RELATIVE_RESIDUAL`]).
 pub const NORMAL_RESIDUAL: f64 = 0.5;
+
+/// Default of [`SolverSettings::relative_residual`]: the normal residual allowed in a solve is
+/// η v_rms, v_rms = (Σ (m u² + I ω²) / Σ m)^½ over the grains as they enter it, clamped to
+/// [`REST_RESIDUAL`] and [`NORMAL_RESIDUAL`] times (tolerance/2)/Δt — a relative criterion with an
+/// absolute floor, as in LMGC90's quadratic-mean convergence test. A fixed fraction cannot serve
+/// both regimes. At 1/2 a lattice pile of 3k disks (60 layers) never comes to rest: it keeps
+/// bouncing at KE/m 3e-5 to 2e-4 J/kg with grains leaving their supports at up to 4e-2 m/s, for
+/// the whole second it was run, at 7 local solves per contact and step (10k disks: 14); the
+/// errors add up along its load paths and open contacts. At a fixed 0.03 both piles rest, but the
+/// study's A = 2 dry collapse costs 161 s instead of 18.8 s: in a dense flow the queue converges
+/// slowly towards a tight tolerance, and needs no more accuracy than a small fraction of the flow's
+/// speed. With η = 0.01 (measured, Δt = 2.5e-4 s): both piles rest within 0.1 s (KE/m 1e-9 to
+/// 2e-7 J/kg) at 1.01-1.1 local solves per contact and step, and the A = 2 collapse takes 16.2 s
+/// (preparation 21.3 s) against 18.8 s (23.3 s) at a fixed 1/2.
+pub const RELATIVE_RESIDUAL: f64 = 0.01;
+
+/// The floor of the normal residual, as a fraction of the velocity tolerance: the value at which
+/// the 3k- and 10k-disk lattice piles rest (KE/m 1e-9 J/kg); 0.1 leaves the 3k pile at 1e-5 J/kg.
+pub const REST_RESIDUAL: f64 = 0.03;
+
+/// The normal residual (m/s) the queue allows in this solve ([`RELATIVE_RESIDUAL`]), from the
+/// bodies' velocities as the solve starts (free velocities plus the warm start).
+fn normal_residual(bodies: &Bodies, tol_velocity: f64, settings: &SolverSettings) -> f64 {
+    let most = settings.normal_residual * tol_velocity;
+    if settings.relative_residual == 0.0 {
+        return most;
+    }
+    let (mut twice_energy, mut mass) = (0.0, 0.0);
+    for k in (0..bodies.len()).filter(|&k| bodies.is_dynamic(k)) {
+        twice_energy += bodies.mass[k] * bodies.velocity[k].norm_squared() + bodies.inertia[k] * bodies.omega[k].powi(2);
+        mass += bodies.mass[k];
+    }
+    let v_rms = (twice_energy / mass.max(f64::MIN_POSITIVE)).sqrt();
+    (settings.relative_residual * v_rms).clamp((REST_RESIDUAL * tol_velocity).min(most), most)
+}
 
 /// Queue-driven Gauss–Seidel (Constant et al. 2018): every contact starts in a FIFO; a popped
 /// contact is relaxed exactly. Each relaxation changes its bodies' velocities by (Δu, Δω), which

@@ -27,7 +27,7 @@ pub struct Prepared {
 pub fn world_settings(scene: &Scene, max_radius: f64) -> (WorldSettings, FrictionTable) {
     let s = &scene.solver;
     let settings = WorldSettings {
-        solver: SolverSettings { method: s.method, tolerance: s.tolerance, max_work_per_contact: s.max_work_per_contact, normal_residual: s.normal_residual },
+        solver: SolverSettings { method: s.method, tolerance: s.tolerance, max_work_per_contact: s.max_work_per_contact, normal_residual: s.normal_residual, relative_residual: s.relative_residual },
         alert_distance: s.alert_distance.unwrap_or(max_radius),
         max_halvings: s.max_halvings,
         max_displacement_fraction: scene.time.max_displacement,

@@ -83,11 +83,13 @@ pub struct SolverSection {
     /// Fraction of the velocity tolerance a contact's normal residual may reach, in (0, 1]
     /// ([`crate::dynamics::NORMAL_RESIDUAL`]).
     pub normal_residual: f64,
+    /// Relative accuracy of the normal law, ≥ 0 ([`crate::dynamics::RELATIVE_RESIDUAL`]).
+    pub relative_residual: f64,
 }
 
 impl Default for SolverSection {
     fn default() -> Self {
-        Self { method: SolverMethod::Queue, tolerance: 1e-6, max_work_per_contact: 300, alert_distance: None, max_halvings: 4, normal_residual: crate::dynamics::NORMAL_RESIDUAL }
+        Self { method: SolverMethod::Queue, tolerance: 1e-6, max_work_per_contact: 300, alert_distance: None, max_halvings: 4, normal_residual: crate::dynamics::NORMAL_RESIDUAL, relative_residual: crate::dynamics::RELATIVE_RESIDUAL }
     }
 }
 
@@ -247,6 +249,7 @@ impl Scene {
         }
         check(path, "solver.max_halvings", s.max_halvings, s.max_halvings <= 20, "an integer <= 20")?;
         check(path, "solver.normal_residual", s.normal_residual, s.normal_residual > 0.0 && s.normal_residual <= 1.0, "a fraction of the velocity tolerance in (0, 1]")?;
+        non_negative("solver.relative_residual", s.relative_residual)?;
         let m = &self.materials;
         positive("materials.grain_density", m.grain_density)?;
         non_negative("materials.grain_grain_friction", m.grain_grain_friction)?;
