@@ -512,7 +512,9 @@ fn step_plan(quick: bool) -> Vec<SizePlan> {
         SizePlan { disks: 3_000, settle: 400, min_settle: 400, settle_budget: 60.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
         SizePlan { disks: 10_000, settle: 400, min_settle: 400, settle_budget: 120.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
         SizePlan { disks: 30_000, settle: 400, min_settle: 200, settle_budget: 200.0, measure: 40, min_measure: 20, measure_budget: 30.0 },
-        SizePlan { disks: 100_000, settle: 400, min_settle: 100, settle_budget: 400.0, measure: 30, min_measure: 10, measure_budget: 60.0 },
+        // Released from rest, a lattice pile builds its whole force network in its first steps, at
+        // the tight floor of the relative criterion: O(L²) sweeps, single steps of 17-80 s here.
+        SizePlan { disks: 100_000, settle: 400, min_settle: 3, settle_budget: 240.0, measure: 30, min_measure: 2, measure_budget: 60.0 },
     ];
     all.into_iter().filter(|p| !quick || p.disks <= 10_000).collect()
 }

@@ -156,8 +156,11 @@ pub const NORMAL_RESIDUAL: f64 = 0.5;
 /// study's A = 2 dry collapse costs 161 s instead of 18.8 s: in a dense flow the queue converges
 /// slowly towards a tight tolerance, and needs no more accuracy than a small fraction of the flow's
 /// speed. With η = 0.01 (measured, Δt = 2.5e-4 s): both piles rest within 0.1 s (KE/m 1e-9 to
-/// 2e-7 J/kg) at 1.01-1.1 local solves per contact and step, and the A = 2 collapse takes 16.2 s
-/// (preparation 21.3 s) against 18.8 s (23.3 s) at a fixed 1/2.
+/// 2e-7 J/kg) at 1.01-1.1 local solves per contact and step, and the A = 2 collapse takes 17.5 s
+/// (preparation 19.5 s) against 18.8 s (27.4 s) at a fixed 1/2, run one after the other. Its
+/// price is in slow flows: the immersed collapse of the coupled bench needs 2.86 local solves per
+/// contact and sub-step against 2.32 (grains 4.9-5.5 ms per step against 4.2-4.4). η = 0.03
+/// leaves the 10k pile bouncing.
 pub const RELATIVE_RESIDUAL: f64 = 0.01;
 
 /// The floor of the normal residual, as a fraction of the velocity tolerance: the value at which
@@ -171,12 +174,7 @@ fn normal_residual(bodies: &Bodies, tol_velocity: f64, settings: &SolverSettings
     if settings.relative_residual == 0.0 {
         return most;
     }
-    let (mut twice_energy, mut mass) = (0.0, 0.0);
-    for k in (0..bodies.len()).filter(|&k| bodies.is_dynamic(k)) {
-        twice_energy += bodies.mass[k] * bodies.velocity[k].norm_squared() + bodies.inertia[k] * bodies.omega[k].powi(2);
-        mass += bodies.mass[k];
-    }
-    let v_rms = (twice_energy / mass.max(f64::MIN_POSITIVE)).sqrt();
+    let v_rms = (2.0 * bodies.kinetic_energy() / bodies.dynamic_mass().max(f64::MIN_POSITIVE)).sqrt();
     (settings.relative_residual * v_rms).clamp((REST_RESIDUAL * tol_velocity).min(most), most)
 }
 
