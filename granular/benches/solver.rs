@@ -506,15 +506,17 @@ struct SizePlan {
     measure_budget: f64,
 }
 
+/// Piles of 1k to 30k disks. A 100k-disk pile is left out: released from rest, a lattice pile
+/// builds its whole force network in its first steps at the tight floor of the relative
+/// criterion, O(L²) sweeps over its L layers: its first steps took 17-80 s each, and after 22
+/// steps one step ran for more than nine minutes (hitting the work cap and halving) before the
+/// bench was stopped. The 30k pile's first four steps take 48 s.
 fn step_plan(quick: bool) -> Vec<SizePlan> {
     let all = [
         SizePlan { disks: 1_000, settle: 400, min_settle: 400, settle_budget: 60.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
         SizePlan { disks: 3_000, settle: 400, min_settle: 400, settle_budget: 60.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
         SizePlan { disks: 10_000, settle: 400, min_settle: 400, settle_budget: 120.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
-        SizePlan { disks: 30_000, settle: 400, min_settle: 200, settle_budget: 200.0, measure: 40, min_measure: 20, measure_budget: 30.0 },
-        // Released from rest, a lattice pile builds its whole force network in its first steps, at
-        // the tight floor of the relative criterion: O(L²) sweeps, single steps of 17-80 s here.
-        SizePlan { disks: 100_000, settle: 400, min_settle: 3, settle_budget: 240.0, measure: 30, min_measure: 2, measure_budget: 60.0 },
+        SizePlan { disks: 30_000, settle: 800, min_settle: 400, settle_budget: 200.0, measure: 40, min_measure: 20, measure_budget: 30.0 },
     ];
     all.into_iter().filter(|p| !quick || p.disks <= 10_000).collect()
 }
