@@ -158,7 +158,8 @@ pub const NORMAL_RESIDUAL: f64 = 0.5;
 /// speed. With η = 0.01 (measured, Δt = 2.5e-4 s): both piles rest within 0.1 s (KE/m 1e-9 to
 /// 2e-7 J/kg) at 1.01-1.1 local solves per contact and step, and the A = 2 collapse takes 17.5 s
 /// (preparation 19.5 s) against 18.8 s (27.4 s) at a fixed 1/2, run one after the other. Its
-/// price is in slow flows: the immersed collapse of the coupled bench needs 2.86 local solves per
+/// price is in slower flows: the A = 1 collapse takes 5.6 s against 4.0 s (53.5 M local solves
+/// against 38.2 M), and the immersed collapse of the coupled bench needs 2.86 local solves per
 /// contact and sub-step against 2.32 (grains 4.9-5.5 ms per step against 4.2-4.4). η = 0.03
 /// leaves the 10k pile bouncing.
 pub const RELATIVE_RESIDUAL: f64 = 0.01;
