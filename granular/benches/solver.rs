@@ -248,7 +248,7 @@ fn method_name(m: SolverMethod) -> &'static str {
 
 fn world_settings(method: SolverMethod, relative_residual: f64) -> WorldSettings {
     WorldSettings {
-        solver: SolverSettings { method, tolerance: TOLERANCE, max_work_per_contact: 2000, normal_residual: NORMAL_RESIDUAL, relative_residual },
+        solver: SolverSettings { relative_residual, ..SolverSettings::new(method, TOLERANCE, 2000) },
         // The scenes' default alert distance: the largest radius.
         alert_distance: R0 * (1.0 + JITTER),
         max_halvings: 4,
@@ -678,7 +678,7 @@ fn step_time_fixed_residual(start: &Instant, report: &mut Value, out: &Path) {
 
 fn step_section(points: &[Value], control: &[Value]) -> Value {
     json!({
-        "description": "Mean wall time of one World::advance(dt) with n_sub = 1 (checked: max_substeps) on a lattice pile after settling steps at the same dt (fewer for the big piles, within a wall-time budget: see each point's settle and specific_kinetic_energy; with the solver's default settings (relative_residual = 0.01, under which the piles rest: see specific_kinetic_energy; at a fixed normal residual they do not, see step_time_vs_disks_fixed_residual). One thread.",
+        "description": "Mean wall time of one World::advance(dt) with n_sub = 1 (checked: max_substeps) on a lattice pile after settling steps at the same dt (fewer for the big piles, within a wall-time budget: see each point's settle), with the solver's default settings: relative_residual = 0.01, under which the piles rest (see specific_kinetic_energy; at a fixed normal residual they do not, see step_time_vs_disks_fixed_residual). One thread.",
         "grains": "3-disk clumps (three consecutive lattice disks of a row joined rigidly), friction 0.9 grain-grain, 0.3 grain-wall, queue solver, tolerance 1e-6 m",
         "pile": "roughly square triangular lattice between a floor and two walls (width ≈ height), radius 1.075e-3 m ± 5% deterministic jitter, horizontal spacing 2 r_max + 1e-7 m, each disk 1e-7 m above its highest support (other supports within the jitter, ≤ 0.2 mm): the pile compacts slightly while it settles",
         "dt_s": STEP_DT,

@@ -118,7 +118,7 @@ mod tests {
     use crate::pipeline::{FrictionTable, WorldSettings};
 
     fn rod() -> World {
-        let solver = SolverSettings { method: SolverMethod::Queue, tolerance: 1e-6, max_work_per_contact: 300, normal_residual: crate::dynamics::NORMAL_RESIDUAL, relative_residual: crate::dynamics::RELATIVE_RESIDUAL };
+        let solver = SolverSettings::new(SolverMethod::Queue, 1e-6, 300);
         let settings = WorldSettings { solver, alert_distance: 1e-3, max_halvings: 4, max_displacement_fraction: 0.125, min_substeps: 1 };
         let mut w = World::empty(FrictionTable::new(1), Vec2::zeros(), settings);
         let disks: Vec<(Vec2, f64)> = (0..3).map(|i| (Vec2::new(2e-3 * i as f64, 0.0), 1e-3)).collect();

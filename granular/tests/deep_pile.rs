@@ -3,7 +3,7 @@
 //! nothing"). With the normal residual fixed at its upper bound (`relative_residual` = 0) the
 //! same pile keeps bouncing for ever (granular::dynamics::RELATIVE_RESIDUAL).
 
-use granular::dynamics::{SolverMethod, SolverSettings, NORMAL_RESIDUAL, RELATIVE_RESIDUAL, REST_RESIDUAL};
+use granular::dynamics::{SolverMethod, SolverSettings, RELATIVE_RESIDUAL, REST_RESIDUAL};
 use granular::geometry::Vec2;
 use granular::pipeline::{FrictionTable, World, WorldSettings};
 use rand::{Rng, SeedableRng};
@@ -43,7 +43,7 @@ fn lattice_pile(relative_residual: f64) -> World {
     let mut friction = FrictionTable::new(2);
     friction.set(0, 0, 0.9);
     friction.set(0, 1, 0.3);
-    let solver = SolverSettings { method: SolverMethod::Queue, tolerance: TOL, max_work_per_contact: 2000, normal_residual: NORMAL_RESIDUAL, relative_residual };
+    let solver = SolverSettings { relative_residual, ..SolverSettings::new(SolverMethod::Queue, TOL, 2000) };
     let settings = WorldSettings { solver, alert_distance: r_max, max_halvings: 4, max_displacement_fraction: 0.125, min_substeps: 1 };
     let mut w = World::empty(friction, Vec2::new(0.0, -9.81), settings);
     let h = 0.5;

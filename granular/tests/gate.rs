@@ -1,6 +1,6 @@
 //! The gate: a wall on a kinematic body, removed at once or lifted at a prescribed velocity.
 
-use granular::dynamics::{SolverMethod, SolverSettings, NORMAL_RESIDUAL, RELATIVE_RESIDUAL};
+use granular::dynamics::{SolverMethod, SolverSettings};
 use granular::geometry::Vec2;
 use granular::pipeline::{FrictionTable, World, WorldSettings};
 
@@ -9,7 +9,7 @@ fn world() -> World {
     friction.set(0, 0, 0.5);
     friction.set(0, 1, 0.5);
     let settings = WorldSettings {
-        solver: SolverSettings { method: SolverMethod::Queue, tolerance: 1e-6, max_work_per_contact: 500, normal_residual: NORMAL_RESIDUAL, relative_residual: RELATIVE_RESIDUAL },
+        solver: SolverSettings::new(SolverMethod::Queue, 1e-6, 500),
         alert_distance: 1e-3,
         max_halvings: 4,
         max_displacement_fraction: 0.125,

@@ -1,6 +1,6 @@
 //! Physics of the NSCD solver against analytic solutions (DESIGN.md §2).
 
-use granular::dynamics::{solve_contacts, Bodies, Contact, ContactKey, SolverMethod, SolverSettings, NORMAL_RESIDUAL, RELATIVE_RESIDUAL};
+use granular::dynamics::{solve_contacts, Bodies, Contact, ContactKey, SolverMethod, SolverSettings};
 use granular::geometry::{collinear_clump, disk_disk, MassProperties, Vec2};
 use granular::pipeline::{FrictionTable, World, WorldSettings};
 use rand::{Rng, SeedableRng};
@@ -16,7 +16,7 @@ const TOL: f64 = 1e-6;
 
 fn settings(method: SolverMethod, tolerance: f64) -> WorldSettings {
     WorldSettings {
-        solver: SolverSettings { method, tolerance, max_work_per_contact: 2000, normal_residual: NORMAL_RESIDUAL, relative_residual: RELATIVE_RESIDUAL },
+        solver: SolverSettings::new(method, tolerance, 2000),
         alert_distance: 1e-3,
         max_halvings: 4,
         max_displacement_fraction: 0.125,
@@ -195,7 +195,7 @@ fn solve_pile(seed: u64, mu: f64, method: SolverMethod, tol: f64, dt: f64) -> (B
     let mut contacts = pile_contacts(&bodies, &disks, mu);
     assert!(contacts.len() > 30, "pile too sparse: {} contacts", contacts.len());
     let free = bodies.clone();
-    let s = SolverSettings { method, tolerance: tol, max_work_per_contact: 100_000, normal_residual: NORMAL_RESIDUAL, relative_residual: RELATIVE_RESIDUAL };
+    let s = SolverSettings::new(method, tol, 100_000);
     let report = solve_contacts(&mut contacts, &mut bodies, dt, &s);
     assert!(report.converged);
     (free, bodies, contacts)

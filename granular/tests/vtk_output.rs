@@ -1,7 +1,7 @@
 //! VTK output: the files of a two-frame series read back with vtkio, with VTK's own reader
 //! (Python `vtk`) and as PVD collections.
 
-use granular::dynamics::{ContactKey, SolverMethod, SolverSettings, NORMAL_RESIDUAL, RELATIVE_RESIDUAL};
+use granular::dynamics::{ContactKey, SolverMethod, SolverSettings};
 use granular::geometry::{collinear_clump, Vec2};
 use granular::output::vtk::VtkSeries;
 use granular::pipeline::{FrictionTable, World, WorldSettings};
@@ -16,7 +16,7 @@ const R: f64 = 1e-3;
 /// Bodies: 0 floor, 1 disk (grain 0), 2 wall, 3 rod (grain 1), 4 gate.
 fn world() -> World {
     let settings = WorldSettings {
-        solver: SolverSettings { method: SolverMethod::Queue, tolerance: 1e-7, max_work_per_contact: 2000, normal_residual: NORMAL_RESIDUAL, relative_residual: RELATIVE_RESIDUAL },
+        solver: SolverSettings::new(SolverMethod::Queue, 1e-7, 2000),
         alert_distance: 1e-3,
         max_halvings: 4,
         max_displacement_fraction: 0.125,

@@ -1,7 +1,7 @@
 //! Warm start of an advance from the recorded sub-step forces of another advance from the same
 //! state (the predictor–corrector's final advance from its prediction, granular::coupling).
 
-use granular::dynamics::{SolverMethod, SolverSettings, NORMAL_RESIDUAL, RELATIVE_RESIDUAL};
+use granular::dynamics::{SolverMethod, SolverSettings};
 use granular::geometry::{collinear_clump, Vec2};
 use granular::pipeline::{FrictionTable, SubstepForces, Warm, World, WorldSettings};
 use rand::{Rng, SeedableRng};
@@ -15,7 +15,7 @@ const DT: f64 = 1e-3;
 /// Rods of 3 disks dropped in rows into a box, 0.08 s into their fall: the lower rows have
 /// landed and the upper ones still hit them.
 fn falling_heap() -> World {
-    let solver = SolverSettings { method: SolverMethod::Queue, tolerance: TOL, max_work_per_contact: 2000, normal_residual: NORMAL_RESIDUAL, relative_residual: RELATIVE_RESIDUAL };
+    let solver = SolverSettings::new(SolverMethod::Queue, TOL, 2000);
     let settings = WorldSettings { solver, alert_distance: 1e-3, max_halvings: 4, max_displacement_fraction: 0.125, min_substeps: 1 };
     let mut friction = FrictionTable::new(2);
     friction.set(GRAIN, GRAIN, 0.9);

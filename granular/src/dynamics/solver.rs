@@ -38,6 +38,14 @@ pub struct SolverSettings {
     pub relative_residual: f64,
 }
 
+impl SolverSettings {
+    /// `method` to `tolerance` (m) within `max_work_per_contact`, with the default normal
+    /// residual bounds ([`NORMAL_RESIDUAL`], [`RELATIVE_RESIDUAL`]).
+    pub fn new(method: SolverMethod, tolerance: f64, max_work_per_contact: usize) -> Self {
+        Self { method, tolerance, max_work_per_contact, normal_residual: NORMAL_RESIDUAL, relative_residual: RELATIVE_RESIDUAL }
+    }
+}
+
 fn default_normal_residual() -> f64 {
     NORMAL_RESIDUAL
 }
@@ -67,12 +75,11 @@ pub fn solve_contacts(contacts: &mut [Contact], bodies: &mut Bodies, dt: f64, se
         c.closing_rate = c.gap.signum() * (c.gap.abs() - half).max(0.0) / dt;
     }
     let tol_velocity = half / dt;
-    let normal = normal_residual(bodies, tol_velocity, settings);
     let cap = (settings.max_work_per_contact as u64).saturating_mul(contacts.len() as u64);
     let friction = contacts.iter().any(|c| c.mu > 0.0);
     match (settings.method, friction) {
-        (SolverMethod::Queue, true) => relax_queue::<true>(contacts, bodies, tol_velocity, normal, cap),
-        (SolverMethod::Queue, false) => relax_queue::<false>(contacts, bodies, tol_velocity, normal, cap),
+        (SolverMethod::Queue, true) => relax_queue::<true>(contacts, bodies, tol_velocity, normal_residual(bodies, tol_velocity, settings), cap),
+        (SolverMethod::Queue, false) => relax_queue::<false>(contacts, bodies, tol_velocity, normal_residual(bodies, tol_velocity, settings), cap),
         (SolverMethod::Sweep, true) => relax_sweeps::<true>(contacts, bodies, tol_velocity, cap),
         (SolverMethod::Sweep, false) => relax_sweeps::<false>(contacts, bodies, tol_velocity, cap),
     }
