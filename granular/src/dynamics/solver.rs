@@ -100,6 +100,13 @@ fn warm_start(contacts: &[Contact], bodies: &mut Bodies) {
 /// `FRICTION = false` solves the normal row only (μ = 0 everywhere).
 #[inline]
 fn local_increment<const FRICTION: bool>(c: &Contact, bodies: &Bodies) -> (f64, f64, f64) {
+    let (increment, _) = local_solution::<FRICTION>(c, bodies);
+    increment
+}
+
+/// [`local_increment`], and the relative velocity U + W ΔP the contact has at its local solution.
+#[inline]
+fn local_solution<const FRICTION: bool>(c: &Contact, bodies: &Bodies) -> ((f64, f64, f64), [f64; 2]) {
     let (pn, pt) = (c.impulse_n, c.impulse_t);
     let (un, ut) = c.relative_velocity(bodies);
     let u_free_n = un - c.w_nn * pn - c.w_nt * pt + c.closing_rate;
@@ -116,9 +123,9 @@ fn local_increment<const FRICTION: bool>(c: &Contact, bodies: &Bodies) -> (f64, 
         ((-u_free_n / c.w_nn).max(0.0), 0.0)
     };
     let (dpn, dpt) = (new_pn - pn, new_pt - pt);
-    let dun = (c.w_nn * dpn + c.w_nt * dpt).abs();
-    let change = if FRICTION { dun.max((c.w_nt * dpn + c.w_tt * dpt).abs()) } else { dun };
-    (dpn, dpt, change)
+    let (dun, dut) = (c.w_nn * dpn + c.w_nt * dpt, c.w_nt * dpn + c.w_tt * dpt);
+    let change = if FRICTION { dun.abs().max(dut.abs()) } else { dun.abs() };
+    ((dpn, dpt, change), [un + dun, ut + dut])
 }
 
 /// One local Gauss–Seidel update of contact `c`; returns the change of its relative velocity.
@@ -186,8 +193,10 @@ fn normal_residual(bodies: &Bodies, tol_velocity: f64, settings: &SolverSettings
     (settings.relative_residual * v_rms).clamp((REST_RESIDUAL * tol_velocity).min(most), most)
 }
 
-/// Queue-driven Gauss–Seidel (Constant et al. 2018): every contact starts in a FIFO; a popped
-/// contact is relaxed exactly. Each relaxation changes its bodies' velocities by (Δu, Δω), which
+/// Queue-driven Gauss–Seidel (Constant et al. 2018), in three stages: one plain sweep over
+/// every contact ([`sweep_once`]), the exact drift of each since its update there
+/// ([`queue_drifting`]), which queues the contacts it left out of tolerance, then the queue. A
+/// popped contact is relaxed exactly. Each relaxation changes its bodies' velocities by (Δu, Δω), which
 /// changes the relative velocity of every other contact o of those bodies by exactly
 /// ΔU_o = H_o (Δu, Δω); these changes accumulate per contact, with their signs, since its own last
 /// relaxation, and a contact is queued again once its accumulated change exceeds the velocity
@@ -196,16 +205,23 @@ fn normal_residual(bodies: &Bodies, tol_velocity: f64, settings: &SolverSettings
 /// that satisfies its law, i.e. every law holds to within half the geometric tolerance in
 /// position over the step. (Accumulating the signs keeps changes that cancel, from the two sides
 /// of a grain say, from counting twice.)
+///
+/// The first sweep is the queue's first pass without its bookkeeping: a warm-started contact
+/// usually needs its one relaxation and no more, and the drift bookkeeping of a relaxation (its
+/// bodies' every other contact) costs several times the local solve itself (measured on the
+/// bench's settled 3k pile at Δt = 1e-3 s, `cargo bench -p granular --bench solver`: 155 ns per
+/// local solve at 1.24 local solves per contact with every relaxation booked, 63 ns at 1.17 with
+/// the sweep first; a plain sweep's local solve costs 28 ns).
 fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, tol: f64, tol_normal: f64, cap: u64) -> SolveReport {
     let adjacency = Adjacency::new(contacts, bodies);
-    let mut queue: VecDeque<u32> = (0..contacts.len() as u32).collect();
-    let mut queued = vec![true; contacts.len()];
+    let mut solution = vec![[0.0f64; 2]; contacts.len()];
+    let signs = sweep_once::<FRICTION>(contacts, bodies, &mut solution);
     // Per contact: the change (ΔU_n, ΔU_t) of its relative velocity since its last relaxation.
-    let mut drift = vec![[0.0f64; 2]; contacts.len()];
+    let (mut queue, mut queued, mut drift) = queue_drifting::<FRICTION>(contacts, bodies, &solution, tol, tol_normal);
     // Per contact: sign of its last normal impulse increment, and how many sign flips in a row.
-    let mut last_sign = vec![0.0f64; contacts.len()];
+    let mut last_sign = signs;
     let mut flips = vec![0u8; contacts.len()];
-    let mut work = 0u64;
+    let mut work = contacts.len() as u64;
     while let Some(ci) = queue.pop_front() {
         if work >= cap {
             return SolveReport { local_solves: work, converged: false };
@@ -263,6 +279,48 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
         }
     }
     SolveReport { local_solves: work, converged: true }
+}
+
+/// Stage 1 of the queue: one Gauss–Seidel sweep over every contact in order, with no
+/// bookkeeping, recording at `solution[c]` the relative velocity U_c + W_c ΔP_c that contact c had
+/// at its local solution. Returns the sign of each contact's normal impulse increment (0 for a
+/// contact left as it was).
+fn sweep_once<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, solution: &mut [[f64; 2]]) -> Vec<f64> {
+    let mut signs = vec![0.0; contacts.len()];
+    for ((c, u), sign) in contacts.iter_mut().zip(solution.iter_mut()).zip(signs.iter_mut()) {
+        let ((dpn, dpt, change), at_solution) = local_solution::<FRICTION>(c, bodies);
+        *u = at_solution;
+        if change > 0.0 {
+            c.apply_impulse(bodies, dpn, dpt);
+            c.impulse_n += dpn;
+            c.impulse_t += dpt;
+            *sign = dpn.signum();
+        }
+    }
+    signs
+}
+
+/// Stage 2 of the queue: the exact drift of every contact since its update in the sweep,
+/// ΔU_c = U_c − `solution[c]` (the later updates of the sweep moved its bodies), and the FIFO of
+/// the contacts whose drift exceeds the tolerances, in reverse contact order: the sweep's last
+/// contacts are the freshest, and a backward pass after the forward sweep (a symmetric
+/// Gauss–Seidel) converges faster — on the bench's settled 3k pile at Δt = 1e-3 s, 1.17 local
+/// solves per contact against 1.92 in contact order. Returns the queue, the queued flags and the
+/// drifts.
+fn queue_drifting<const FRICTION: bool>(contacts: &[Contact], bodies: &Bodies, solution: &[[f64; 2]], tol: f64, tol_normal: f64) -> (VecDeque<u32>, Vec<bool>, Vec<[f64; 2]>) {
+    let mut queue = VecDeque::new();
+    let mut queued = vec![false; contacts.len()];
+    let mut drift = vec![[0.0f64; 2]; contacts.len()];
+    for (i, c) in contacts.iter().enumerate().rev() {
+        let (un, ut) = c.relative_velocity(bodies);
+        let d = [un - solution[i][0], if FRICTION { ut - solution[i][1] } else { 0.0 }];
+        drift[i] = d;
+        if d[0].abs() > tol_normal || d[1].abs() > tol {
+            queued[i] = true;
+            queue.push_back(i as u32);
+        }
+    }
+    (queue, queued, drift)
 }
 
 /// Plain non-linear Gauss–Seidel: sweep all contacts in order until one sweep changes no
