@@ -511,12 +511,16 @@ struct SizePlan {
 /// criterion, O(L²) sweeps over its L layers: its first steps took 17-80 s each, and after 22
 /// steps one step ran for more than nine minutes (hitting the work cap and halving) before the
 /// bench was stopped. The 30k pile's first four steps take 48 s.
+///
+/// The 10k and 30k piles settle for 2,000 and 2,400 steps (0.5 and 0.6 s): after 400 and 800 they
+/// were still moving (KE/m 6e-7 and 5e-6 J/kg) and cost 1.26 and 1.40 local solves per contact
+/// and step, 1.05 and 1.07 after these (2.66 against 3.30 ms and 10.2 against 13.2 ms per step).
 fn step_plan(quick: bool) -> Vec<SizePlan> {
     let all = [
         SizePlan { disks: 1_000, settle: 400, min_settle: 400, settle_budget: 60.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
         SizePlan { disks: 3_000, settle: 400, min_settle: 400, settle_budget: 60.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
-        SizePlan { disks: 10_000, settle: 400, min_settle: 400, settle_budget: 120.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
-        SizePlan { disks: 30_000, settle: 800, min_settle: 400, settle_budget: 200.0, measure: 40, min_measure: 20, measure_budget: 30.0 },
+        SizePlan { disks: 10_000, settle: 2_000, min_settle: 400, settle_budget: 120.0, measure: 50, min_measure: 50, measure_budget: 30.0 },
+        SizePlan { disks: 30_000, settle: 2_400, min_settle: 400, settle_budget: 200.0, measure: 40, min_measure: 20, measure_budget: 30.0 },
     ];
     all.into_iter().filter(|p| !quick || p.disks <= 10_000).collect()
 }
