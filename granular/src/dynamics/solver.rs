@@ -209,9 +209,12 @@ fn normal_residual(bodies: &Bodies, tol_velocity: f64, settings: &SolverSettings
 /// The first sweep is the queue's first pass without its bookkeeping: a warm-started contact
 /// usually needs its one relaxation and no more, and the drift bookkeeping of a relaxation (its
 /// bodies' every other contact) costs several times the local solve itself (measured on the
-/// bench's settled 3k pile at Δt = 1e-3 s, `cargo bench -p granular --bench solver`: 155 ns per
-/// local solve at 1.24 local solves per contact with every relaxation booked, 63 ns at 1.17 with
-/// the sweep first; a plain sweep's local solve costs 28 ns).
+/// bench's settled 3k pile at Δt = 1e-3 s, `cargo bench -p granular --bench solver`, old and new
+/// run in turn: 90.5 ns per local solve at 1.235 local solves per contact with every relaxation
+/// booked, 57-83 ns at 1.174 with the sweep first; a plain sweep's local solve costs 27-29 ns). In
+/// a flow most of the work is in the queue, and the sweep saves little: the coupled bench's grains
+/// took 7.1-7.7 ms per step against 6.3-7.0 ms (the queue in forward order after the sweep:
+/// 6.7-6.9 ms, but 1.92 local solves per contact on the settled pile).
 fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, tol: f64, tol_normal: f64, cap: u64) -> SolveReport {
     let adjacency = Adjacency::new(contacts, bodies);
     let mut solution = vec![[0.0f64; 2]; contacts.len()];
