@@ -92,6 +92,14 @@ impl Contact {
         )
     }
 
+    /// P ← P + (dP_n, dP_t), applied to both bodies ([`Contact::apply_impulse`]).
+    #[inline]
+    pub fn add_impulse(&mut self, bodies: &mut Bodies, dpn: f64, dpt: f64) {
+        self.apply_impulse(bodies, dpn, dpt);
+        self.impulse_n += dpn;
+        self.impulse_t += dpt;
+    }
+
     /// Applies the impulse increment (dP_n, dP_t) to both bodies: u_a += M_a⁻¹ H_aᵀ dP, u_b −= M_b⁻¹ H_bᵀ dP.
     #[inline]
     pub fn apply_impulse(&self, bodies: &mut Bodies, dpn: f64, dpt: f64) {

@@ -133,9 +133,7 @@ fn local_solution<const FRICTION: bool>(c: &Contact, bodies: &Bodies) -> ((f64, 
 fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies) -> f64 {
     let (dpn, dpt, change) = local_increment::<FRICTION>(c, bodies);
     if change > 0.0 {
-        c.apply_impulse(bodies, dpn, dpt);
-        c.impulse_n += dpn;
-        c.impulse_t += dpt;
+        c.add_impulse(bodies, dpn, dpt);
     }
     change
 }
@@ -256,9 +254,7 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
                 queue.push_back(ci as u32);
             }
         }
-        c.apply_impulse(bodies, dpn, dpt);
-        c.impulse_n += dpn;
-        c.impulse_t += dpt;
+        c.add_impulse(bodies, dpn, dpt);
         let c = contacts[ci];
         let f = c.normal * dpn + perp(c.normal) * dpt;
         for (body, side, spin) in [(c.a, 1.0, c.an * dpn + c.at * dpt), (c.b, -1.0, c.bn * dpn + c.bt * dpt)] {
@@ -294,9 +290,7 @@ fn sweep_once<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodie
         let ((dpn, dpt, change), at_solution) = local_solution::<FRICTION>(c, bodies);
         *u = at_solution;
         if change > 0.0 {
-            c.apply_impulse(bodies, dpn, dpt);
-            c.impulse_n += dpn;
-            c.impulse_t += dpt;
+            c.add_impulse(bodies, dpn, dpt);
             *sign = dpn.signum();
         }
     }
