@@ -88,17 +88,17 @@ pub fn residual<T: Scalar>(e: &ElementData, k: &Physics, x: &[T; DOFS]) -> [T; D
     let h = 2.0 * (e.area / std::f64::consts::PI).sqrt();
     // Nodal interstitial velocity u_i = v_i / φ_i; its (constant) gradient and divergence.
     let u: [[T; 2]; 3] = std::array::from_fn(|i| [v(i, 0) * (1.0 / e.phi[i]), v(i, 1) * (1.0 / e.phi[i])]);
-    let grad_of = |f: &dyn Fn(usize) -> T| -> [T; 2] {
+    let grad_of = |f: [T; 3]| -> [T; 2] {
         let mut g = [T::ZERO; 2];
         for i in 0..3 {
-            g[0] += f(i) * e.grad[i][0];
-            g[1] += f(i) * e.grad[i][1];
+            g[0] += f[i] * e.grad[i][0];
+            g[1] += f[i] * e.grad[i][1];
         }
         g
     };
-    let grad_u = [grad_of(&|i| u[i][0]), grad_of(&|i| u[i][1])]; // grad_u[a][b] = ∂u_a/∂x_b
-    let grad_v = [grad_of(&|i| v(i, 0)), grad_of(&|i| v(i, 1))];
-    let grad_p = grad_of(&|i| p(i));
+    let grad_u = [grad_of(u.map(|ui| ui[0])), grad_of(u.map(|ui| ui[1]))]; // grad_u[a][b] = ∂u_a/∂x_b
+    let grad_v = [grad_of(std::array::from_fn(|i| v(i, 0))), grad_of(std::array::from_fn(|i| v(i, 1)))];
+    let grad_p = grad_of(std::array::from_fn(p));
     let div_u = grad_u[0][0] + grad_u[1][1];
     let div_v = grad_v[0][0] + grad_v[1][1];
     let grad_phi = (0..3).fold([0.0; 2], |g, i| [g[0] + e.phi[i] * e.grad[i][0], g[1] + e.phi[i] * e.grad[i][1]]);
@@ -154,7 +154,8 @@ pub fn residual<T: Scalar>(e: &ElementData, k: &Physics, x: &[T; DOFS]) -> [T; D
             }
         }
     }
-    // Quadrature-point terms.
+    // Quadrature-point terms; τ's time and viscous parts, (2/Δt)² + (4ν/h²)², are the element's.
+    let tau_steady = (2.0 * inv_dt).powi(2) + (4.0 * nu / (h * h)).powi(2);
     for bary in QUADRATURE {
         let w = e.area / 3.0;
         let interp = |vals: [T; 3]| vals[0] * bary[0] + vals[1] * bary[1] + vals[2] * bary[2];
@@ -184,9 +185,9 @@ pub fn residual<T: Scalar>(e: &ElementData, k: &Physics, x: &[T; DOFS]) -> [T; D
             let friction = uq[a].scale(interp_f(e.friction));
             strong[a] = local + friction + (-viscous) + grad_p[a];
         }
-        let speed = (uq[0] * uq[0] + uq[1] * uq[1]).sqrt();
-        let advective = if k.advection { (speed.scale(2.0 / h)) * (speed.scale(2.0 / h)) } else { T::ZERO };
-        let tau = (advective + ((2.0 * inv_dt).powi(2) + (4.0 * nu / (h * h)).powi(2))).sqrt().recip();
+        // (2|u|/h)² from |u|² directly: no square root, and a derivative that stays finite at u = 0.
+        let advective = if k.advection { (uq[0] * uq[0] + uq[1] * uq[1]).scale(4.0 / (h * h)) } else { T::ZERO };
+        let tau = (advective + tau_steady).sqrt().recip();
         for i in 0..3 {
             let gw = e.grad[i];
             // SUPG: τ (u·∇w) · r_M
