@@ -225,9 +225,18 @@ pub struct NewtonSection {
 /// Default of `newton.jacobian_reuse`.
 pub const DEFAULT_JACOBIAN_REUSE: f64 = 0.05;
 
+/// Default of `newton.tolerance`. Measured on the coupled bench's immersed column (1,872
+/// triangles, Δt = 1e-3 s, first 20 steps, each solve also carried on to 1e-8): the state at which
+/// 1e-6 stops differs from the one at 1e-8 by at most 2.2e-9 m/s in velocity (max |v| 1.4e-2 to
+/// 1.8e-2 m/s, a step's change up to 1.4e-3 m/s) and 5.5e-6 Pa in pressure (hydrostatic 1.8e3 Pa),
+/// i.e. a pressure gradient error of about 1e-3 Pa/m against ρg = 9.8e3 Pa/m; 1e-4 still stays
+/// within 2.5e-7 m/s and 2.4e-3 Pa. 1e-6 takes 3.65 Newton iterations per solve there against 4.78
+/// at 1e-8, and every test passes unchanged with it.
+pub const DEFAULT_NEWTON_TOLERANCE: f64 = 1e-6;
+
 impl Default for NewtonSection {
     fn default() -> Self {
-        Self { iterations: NewtonMode::Converge, tolerance: 1e-8, absolute_tolerance: 1e-12, max_iterations: 20, jacobian_reuse: DEFAULT_JACOBIAN_REUSE }
+        Self { iterations: NewtonMode::Converge, tolerance: DEFAULT_NEWTON_TOLERANCE, absolute_tolerance: 1e-12, max_iterations: 20, jacobian_reuse: DEFAULT_JACOBIAN_REUSE }
     }
 }
 
