@@ -1,5 +1,5 @@
 //! Solver benchmark (`harness = false`): contact-solve throughput, step time against the number
-//! of disks, and the study's dry columns. Progress goes to stderr; the figures go to a JSON
+//! of disks (square piles to 30k disks, piles 33 rows deep to 100k), and the study's dry columns. Progress goes to stderr; the figures go to a JSON
 //! report.
 //!
 //!     cargo bench -p granular --bench solver                  # everything (columns take minutes)
@@ -173,15 +173,22 @@ fn splitmix(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// A roughly square triangular-lattice pile of about `n` disks (`nx` a multiple of 3 for the
-/// clumps): centres at x = x0 + i s (+ s/2 on odd rows), s = 2 r_max + GAP, and each disk as
-/// low as it can be while GAP clear of the floor and of every disk of the two rows below.
-fn lattice(n: usize) -> Pile {
+/// A triangular-lattice pile of about `n` disks, roughly square or of `rows` rows (`nx` a
+/// multiple of 3 for the clumps): centres at x = x0 + i s (+ s/2 on odd rows), s = 2 r_max + GAP,
+/// and each disk as low as it can be while GAP clear of the floor and of every disk of the two
+/// rows below.
+fn lattice(n: usize, rows: Option<usize>) -> Pile {
     let r_max = R0 * (1.0 + JITTER);
     let s = 2.0 * r_max + GAP;
-    // Rows are about (√3/2) s apart: nx ≈ 0.866 ny for a square pile.
-    let nx = ((((0.866 * n as f64).sqrt()) / 3.0).round() as usize).max(1) * 3;
-    let ny = ((n as f64 / nx as f64).round() as usize).max(1);
+    let triple = |x: f64| ((x / 3.0).round() as usize).max(1) * 3;
+    let (nx, ny) = match rows {
+        Some(ny) => (triple(n as f64 / ny as f64), ny),
+        None => {
+            // Rows are about (√3/2) s apart: nx ≈ 0.866 ny for a square pile.
+            let nx = triple((0.866 * n as f64).sqrt());
+            (nx, ((n as f64 / nx as f64).round() as usize).max(1))
+        }
+    };
     let radii: Vec<f64> = (0..nx * ny)
         .map(|k| {
             let u = (splitmix(k as u64) >> 11) as f64 / (1u64 << 53) as f64;
@@ -382,7 +389,7 @@ const MIN_TIMED_SECONDS: f64 = 0.3;
 
 fn contact_solve_throughput(start: &Instant) -> Value {
     let dt = CONTROL_DT;
-    let pile = lattice(THROUGHPUT_DISKS);
+    let pile = lattice(THROUGHPUT_DISKS, None);
     progress!(start, "throughput: settling the {}-disk pile as friction clumps ({} steps at dt = {:.1e} s after {} at {:.1e} s)", pile.centres.len(), THROUGHPUT_SETTLE_STEPS / 2, dt, THROUGHPUT_SETTLE_STEPS / 2, STEP_DT);
     let mut base = pile_world(&pile, Grains::Clumps3, true, SolverMethod::Queue, RELATIVE_RESIDUAL);
     let s1 = steps(&mut base, THROUGHPUT_SETTLE_STEPS / 2, STEP_DT);
@@ -506,7 +513,8 @@ struct SizePlan {
     measure_budget: f64,
 }
 
-/// Piles of 1k to 30k disks. A 100k-disk pile is left out: released from rest, a lattice pile
+/// Square piles of 1k to 30k disks. A 100k-disk square pile is left out (the 100k point is in
+/// [`fixed_depth_plan`], on a pile 33 rows deep): released from rest, a lattice pile
 /// builds its whole force network in its first steps at the tight floor of the relative
 /// criterion, O(L²) sweeps over its L layers: its first steps took 17-80 s each, and after 22
 /// steps one step ran for more than nine minutes (hitting the work cap and halving) before the
@@ -594,22 +602,49 @@ fn fit_points(points: &[Value]) -> Value {
 }
 
 fn step_time_vs_disks(start: &Instant, quick: bool, report: &mut Value, out: &Path) {
+    size_series(start, step_plan(quick), None, CONTROL_MAX_DISKS, "step time", "step_time_vs_disks", step_section, report, out);
+}
+
+/// Rows of every pile of [`step_time_fixed_depth`]: those of the 1k-disk square pile.
+const FIXED_DEPTH_ROWS: usize = 33;
+
+/// Piles of 1k to 100k disks, all [`FIXED_DEPTH_ROWS`] rows deep (the 100k pile 3,030 disks
+/// wide). A pile released from rest builds its force network in O(L²) sweeps over its L rows
+/// (see [`step_plan`]), so at a fixed depth every size settles as the 1k pile does, and the
+/// series reaches 100k disks, which the square piles cannot.
+fn fixed_depth_plan(quick: bool) -> Vec<SizePlan> {
+    [1_000, 3_000, 10_000, 30_000, 100_000]
+        .into_iter()
+        .filter(|&n| !quick || n <= 10_000)
+        .map(|disks| SizePlan { disks, settle: 400, min_settle: 400, settle_budget: 150.0, measure: 50, min_measure: 20, measure_budget: 30.0 })
+        .collect()
+}
+
+fn step_time_fixed_depth(start: &Instant, quick: bool, report: &mut Value, out: &Path) {
+    size_series(start, fixed_depth_plan(quick), Some(FIXED_DEPTH_ROWS), 0, "fixed depth", "step_time_vs_disks_fixed_depth", fixed_depth_section, report, out);
+}
+
+/// One series of settled piles: each plan's pile (square, or `rows` deep) settled then measured,
+/// those of at most `control_max` disks also at the control step; the section `section` builds
+/// is written to `report[key]` after each size.
+#[allow(clippy::too_many_arguments)]
+fn size_series(start: &Instant, plans: Vec<SizePlan>, rows: Option<usize>, control_max: usize, label: &str, key: &str, section: fn(&[Value], &[Value]) -> Value, report: &mut Value, out: &Path) {
     let mut points = Vec::new();
     let mut control = Vec::new();
-    for plan in step_plan(quick) {
-        let pile = lattice(plan.disks);
+    for plan in plans {
+        let pile = lattice(plan.disks, rows);
         let mut w = pile_world(&pile, Grains::Clumps3, true, SolverMethod::Queue, RELATIVE_RESIDUAL);
         let lattice_min_gap = min_gap(&w);
-        progress!(start, "step time: {} disks ({} clumps), settling {} steps at dt = {STEP_DT:.1e} s (at least {}, within {:.0} s)", w.disks.len(), dynamic_bodies(&w), plan.settle, plan.min_settle, plan.settle_budget);
-        let settle = steps_within(&mut w, plan.min_settle, plan.settle, plan.settle_budget, STEP_DT, Some((start, "step time: settling")));
+        progress!(start, "{label}: {} disks ({} clumps, {} rows), settling {} steps at dt = {STEP_DT:.1e} s (at least {}, within {:.0} s)", w.disks.len(), dynamic_bodies(&w), pile.ny, plan.settle, plan.min_settle, plan.settle_budget);
+        let settle = steps_within(&mut w, plan.min_settle, plan.settle, plan.settle_budget, STEP_DT, Some((start, "settling")));
         let settle_steps = settle.seconds.len();
         let settle_info = json!({ "steps": settle_steps, "planned_steps": plan.settle, "dt_s": STEP_DT, "simulated_seconds": settle_steps as f64 * STEP_DT, "wall_seconds": settle.seconds.iter().sum::<f64>(), "local_solves": settle.local_solves, "retried_sub_steps": settle.retries, "unconverged_sub_steps": settle.unconverged });
-        progress!(start, "step time: {settle_steps} settling steps in {:.1} s, KE/m = {:.2e} J/kg; measuring {} steps", settle.seconds.iter().sum::<f64>(), w.specific_kinetic_energy(), plan.measure);
-        let run = steps_within(&mut w, plan.min_measure, plan.measure, plan.measure_budget, STEP_DT, Some((start, "step time: measuring")));
+        progress!(start, "{label}: {settle_steps} settling steps in {:.1} s, KE/m = {:.2e} J/kg; measuring {} steps", settle.seconds.iter().sum::<f64>(), w.specific_kinetic_energy(), plan.measure);
+        let run = steps_within(&mut w, plan.min_measure, plan.measure, plan.measure_budget, STEP_DT, Some((start, "measuring")));
         let p = point(&w, &pile, lattice_min_gap, settle_steps == plan.settle, settle_info.clone(), &run, STEP_DT);
         progress!(
             start,
-            "step time: {} disks: {:.3} ms/step (median {:.3}), {:.0} local solves/step ({:.2}/contact), {:.0} contacts",
+            "{label}: {} disks: {:.3} ms/step (median {:.3}), {:.0} local solves/step ({:.2}/contact), {:.0} contacts",
             w.disks.len(),
             p["seconds_per_step"].as_f64().unwrap_or(0.0) * 1e3,
             p["seconds_per_step_median"].as_f64().unwrap_or(0.0) * 1e3,
@@ -619,7 +654,7 @@ fn step_time_vs_disks(start: &Instant, quick: bool, report: &mut Value, out: &Pa
         );
         let run_len = run.seconds.len();
         points.push(p);
-        if plan.disks <= CONTROL_MAX_DISKS {
+        if plan.disks <= control_max {
             progress!(start, "step time (control dt): {} disks, {} steps at dt = {CONTROL_DT:.0e} s, then measuring {}", w.disks.len(), CONTROL_SETTLE, CONTROL_MEASURE);
             let adapt = steps(&mut w, CONTROL_SETTLE, CONTROL_DT);
             let run = steps(&mut w, CONTROL_MEASURE, CONTROL_DT);
@@ -636,11 +671,11 @@ fn step_time_vs_disks(start: &Instant, quick: bool, report: &mut Value, out: &Pa
             );
             control.push(p);
         }
-        report["step_time_vs_disks"] = step_section(&points, &control);
+        report[key] = section(&points, &control);
         write_report(out, report);
     }
-    let f = &report["step_time_vs_disks"]["fit"];
-    progress!(start, "step time: exponent b = {:.3} (n log n reference {:.3}); local solves exponent {:.3}", f["b"].as_f64().unwrap_or(f64::NAN), f["b_n_log_n_reference"].as_f64().unwrap_or(f64::NAN), f["b_local_solves"].as_f64().unwrap_or(f64::NAN));
+    let f = &report[key]["fit"];
+    progress!(start, "{label}: exponent b = {:.3} (n log n reference {:.3}); local solves exponent {:.3}", f["b"].as_f64().unwrap_or(f64::NAN), f["b_n_log_n_reference"].as_f64().unwrap_or(f64::NAN), f["b_local_solves"].as_f64().unwrap_or(f64::NAN));
 }
 
 /// Sizes and settling steps of 2.5e-4 s of the comparison at a fixed normal residual.
@@ -653,7 +688,7 @@ const FIXED_MEASURE: usize = 50;
 fn step_time_fixed_residual(start: &Instant, report: &mut Value, out: &Path) {
     let mut points = Vec::new();
     for plan in step_plan(true).into_iter().filter(|p| p.disks <= FIXED_MAX_DISKS) {
-        let pile = lattice(plan.disks);
+        let pile = lattice(plan.disks, None);
         let mut w = pile_world(&pile, Grains::Clumps3, true, SolverMethod::Queue, 0.0);
         let lattice_min_gap = min_gap(&w);
         let settle = steps(&mut w, FIXED_SETTLE, STEP_DT);
@@ -678,6 +713,17 @@ fn step_time_fixed_residual(start: &Instant, report: &mut Value, out: &Path) {
         });
         write_report(out, report);
     }
+}
+
+fn fixed_depth_section(points: &[Value], _control: &[Value]) -> Value {
+    json!({
+        "description": format!("As step_time_vs_disks, on piles of {FIXED_DEPTH_ROWS} rows whose width grows with the number of disks, up to 100k disks (the square piles stop at 30k: released from rest, a pile of L rows builds its force network in O(L²) sweeps)."),
+        "rows": FIXED_DEPTH_ROWS,
+        "grains": "3-disk clumps, friction 0.9 grain-grain, 0.3 grain-wall, queue solver, tolerance 1e-6 m",
+        "dt_s": STEP_DT,
+        "points": points,
+        "fit": fit(points),
+    })
 }
 
 fn step_section(points: &[Value], control: &[Value]) -> Value {
@@ -787,6 +833,7 @@ fn main() {
     write_report(&opts.out, &report);
 
     step_time_vs_disks(&start, opts.quick, &mut report, &opts.out);
+    step_time_fixed_depth(&start, opts.quick, &mut report, &opts.out);
     step_time_fixed_residual(&start, &mut report, &opts.out);
 
     report["study_columns"] = if opts.columns {
