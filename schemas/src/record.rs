@@ -29,7 +29,11 @@
 //! feature, `lz4-sys` likewise), so no system library is needed beyond the C compiler. zstd rather
 //! than lz4: it is the mcap writer's default and compresses better, and every MCAP reader reads it
 //! (Python `mcap` installs `zstandard`). It runs on the recording thread (`compression_threads(0)`):
-//! zstd's worker threads would compete with the solvers for the machine's cores.
+//! zstd's worker threads would compete with the solvers for the machine's cores. At level
+//! [`ZSTD_LEVEL`] = 1, not the writer's default 3: on the coupled bench scene (200 steps, three
+//! processes, sampled with `perf record`) the coupler used 0.44 s of CPU against 0.81 s at 3,
+//! for a log of 29.4 MB against 28.1 MB (lz4: 32.6 MB, uncompressed 52.6 MB). On two cores, the
+//! coupler's recording takes its CPU from the same two cores as the solvers.
 //!
 //! # A run that fails
 //!
@@ -441,12 +445,15 @@ pub struct Recorder {
     payload: Vec<u8>,
 }
 
+/// zstd level of the chunks (see the module's "Compression").
+pub const ZSTD_LEVEL: u32 = 1;
+
 impl Recorder {
     /// Creates the file with its header, metadata, schemas and channels, already on disk.
     pub fn create(path: &Path, metadata: &RunMetadata) -> Result<Self, RecordError> {
         let record = metadata.to_record(path)?;
         let file = File::create(path).map_err(io_error(path))?;
-        let options = mcap::WriteOptions::new().profile(PROFILE).compression(Some(mcap::Compression::Zstd)).compression_threads(0).disable_seeking(true);
+        let options = mcap::WriteOptions::new().profile(PROFILE).compression(Some(mcap::Compression::Zstd)).compression_level(ZSTD_LEVEL).compression_threads(0).disable_seeking(true);
         let mut writer = options.create(BufWriter::new(file)).map_err(write_error(path))?;
         writer.write_metadata(&record).map_err(write_error(path))?;
         let mut channels = [0; 5];
