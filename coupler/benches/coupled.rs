@@ -3,11 +3,13 @@
 //! `coupler::inprocess`), against the same scene run as three processes (`coupler run`), whose
 //! difference is the cost of co-simulation. That difference is split from the three-process
 //! run's critical path (its `summary.json`): the solvers' busy times above their in-process
-//! compute, and the transport between processes (wake-ups, reading messages). The figures go to
-//! a JSON report.
+//! compute, and the transport between processes (wake-ups, reading messages). The two kinds of
+//! run alternate for [`ROUNDS`] rounds; the figures of each round and their medians go to a JSON
+//! report.
 //!
 //!     cargo build --release --workspace --bins && cargo bench -p coupler --bench coupled
 //!     cargo bench -p coupler --bench coupled -- report.json      # another report path
+//!     cargo bench -p coupler --bench coupled -- --rounds 5       # more rounds
 //!
 //! Scene: the study's grains (d = 2.15 mm, 3- and 4-disk rods) in a column of R_i = 7.7 cm at
 //! A = 1 (1,054 disks, against the 1,066 of the reference figure) under water, on a 52 × 18
@@ -66,77 +68,125 @@ fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
+/// In-process and three-process runs are alternated this many times by default (`--rounds N`):
+/// the host's speed drifts by 10-30 % over minutes, more than the overhead being measured, and
+/// a single pair of runs gave overheads from -1 % to 33 % for the same build.
+const ROUNDS: usize = 3;
+
+/// The in-process run: its per-step figures and the number of steps.
+fn in_process(scene: &CoupledScene, scratch: &Path) -> (serde_json::Value, f64, u64) {
+    let mut contacts = 0usize;
+    let (outcome, coupled) = run_in_process(scene, &scratch.join("inprocess"), |c| contacts += c.grains.world.contacts.len()).expect("in-process run");
+    let g = coupled.grains.world.stats;
+    let s = coupled.stages;
+    let steps = outcome.steps as f64;
+    let fluid = coupled.fluid.as_ref().expect("immersed");
+    let figures = json!({
+        "disks": coupled.disks.len(),
+        "triangles": fluid.fluid.mesh.triangles.len(),
+        "total": 1e3 * (s.fluid + s.coupling + s.grains) / steps,
+        "fluid": 1e3 * s.fluid / steps,
+        "porosity_and_forces": 1e3 * s.coupling / steps,
+        "grains": 1e3 * s.grains / steps,
+        "fluid_split": {
+            "assembly": 1e3 * s.assembly / steps,
+            "factorisation": 1e3 * s.factorisation / steps,
+            "triangular_solves": 1e3 * s.triangular / steps,
+            "newton_iterations_per_solve": s.newton_iterations as f64 / s.fluid_solves as f64,
+            "jacobians_per_solve": s.jacobians as f64 / s.fluid_solves as f64,
+        },
+        "grains_split": {
+            "prediction": 1e3 * s.prediction / steps,
+            "substeps_per_step": s.substeps as f64 / steps,
+            "potential_contacts": contacts as f64 / steps,
+            "local_solves_per_contact_and_substep": g.local_solves as f64 / (contacts as f64 / steps) / g.sub_steps as f64,
+            "retried_substeps": g.retries,
+            "unconverged_substeps": g.unconverged,
+        },
+    });
+    (figures, 1e3 * (s.fluid + s.coupling) / steps, outcome.steps)
+}
+
+/// The three-process run (`coupler run`): its summary.
+fn three_processes(text: &str, scratch: &Path) -> serde_json::Value {
+    let file = scratch.join("bench_coupled.toml");
+    std::fs::create_dir_all(scratch).unwrap();
+    std::fs::write(&file, text).unwrap();
+    let out = scratch.join("processes");
+    let _ = std::fs::remove_dir_all(&out);
+    let bin = workspace().join("target/release/coupler");
+    let status = Command::new(&bin).args(["run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]).status().expect("run the coupler binary (build it with cargo build --release --workspace --bins)");
+    assert!(status.success(), "the three-process run failed");
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let m = s.len() / 2;
+    if s.len() % 2 == 1 { s[m] } else { 0.5 * (s[m - 1] + s[m]) }
+}
+
 fn main() {
-    let report = std::env::args().skip(1).find(|a| !a.starts_with("--")).map(PathBuf::from).unwrap_or_else(|| workspace().join("target/bench/coupled.json"));
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let rounds = args.iter().position(|a| a == "--rounds").map(|k| args.get(k + 1).and_then(|v| v.parse().ok()).filter(|&n: &usize| n > 0).expect("--rounds N: a positive integer")).unwrap_or(ROUNDS);
+    let report = args.iter().enumerate().find(|(k, a)| !a.starts_with("--") && (*k == 0 || args[k - 1] != "--rounds")).map(|(_, a)| PathBuf::from(a)).unwrap_or_else(|| workspace().join("target/bench/coupled.json"));
     let report = if report.is_relative() { workspace().join(report) } else { report };
     let scratch = std::env::temp_dir().join(format!("grainflow-bench-coupled-{}", std::process::id()));
     let max_time = STEPS as f64 * 1e-3;
     let text = scene_text(max_time);
     let scene = CoupledScene::from_text(&text, "bench_coupled").expect("the bench scene is valid");
 
-    eprintln!("in one process: {STEPS} coupled steps");
-    let mut contacts = 0usize;
-    let (outcome, coupled) = run_in_process(&scene, &scratch.join("inprocess"), |c| contacts += c.grains.world.contacts.len()).expect("in-process run");
-    let g = coupled.grains.world.stats;
-    let s = coupled.stages;
-    let steps = outcome.steps as f64;
-    let in_process_ms = 1e3 * (s.fluid + s.coupling + s.grains) / steps;
-    let fluid = coupled.fluid.as_ref().expect("immersed");
-    let (disks, triangles) = (coupled.disks.len(), fluid.fluid.mesh.triangles.len());
-
-    eprintln!("three processes: the same {STEPS} steps");
-    let file = scratch.join("bench_coupled.toml");
-    std::fs::create_dir_all(&scratch).unwrap();
-    std::fs::write(&file, &text).unwrap();
-    let bin = workspace().join("target/release/coupler");
-    let status = Command::new(&bin).args(["run", file.to_str().unwrap(), "--out", scratch.join("processes").to_str().unwrap(), "--quiet"]).status().expect("run the coupler binary (build it with cargo build --release --workspace --bins)");
-    assert!(status.success(), "the three-process run failed");
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(scratch.join("processes/summary.json")).unwrap()).unwrap();
-    let three_ms = summary["wall_seconds"]["mean_step_ms"].as_f64().unwrap();
-    let steps3 = summary["steps"].as_u64().unwrap();
-    // Each solver's busy time (computing, writing its messages), the coupler's turnaround and
-    // the rest, the hand-overs (coupler/src/summary.rs, CriticalPath).
-    let path = summary["critical_path_ms_per_step"].clone();
-
+    let mut per_round = Vec::new();
+    for round in 1..=rounds {
+        eprintln!("round {round}/{rounds}: {STEPS} coupled steps in one process, then in three");
+        let (inproc, inproc_fluid, steps) = in_process(&scene, &scratch);
+        let summary = three_processes(&text, &scratch);
+        let three_ms = summary["wall_seconds"]["mean_step_ms"].as_f64().unwrap();
+        let steps3 = summary["steps"].as_u64().unwrap() as f64;
+        // Each solver's busy time (computing, writing its messages), the coupler's turnaround and
+        // the rest, the hand-overs (coupler/src/summary.rs, CriticalPath).
+        let path = summary["critical_path_ms_per_step"].clone();
+        let in_ms = inproc["total"].as_f64().unwrap();
+        eprintln!("  one process {in_ms:.2} ms per step, three {three_ms:.2} ms: overhead {:.1} %", 100.0 * (three_ms - in_ms) / in_ms);
+        per_round.push(json!({
+            "steps": steps,
+            "in_process_ms_per_step": inproc,
+            "three_processes_ms_per_step": three_ms,
+            "three_process_steps": steps3,
+            "three_processes_split_ms_per_step": {
+                "fluid": 1e3 * summary["wall_seconds"]["fluid"].as_f64().unwrap() / steps3,
+                "grains": 1e3 * summary["wall_seconds"]["grains"].as_f64().unwrap() / steps3,
+            },
+            "three_processes_critical_path_ms_per_step": path,
+            "three_processes_compute_above_in_process_ms_per_step": {
+                "fluid": path["fluid"].as_f64().unwrap_or(f64::NAN) - inproc_fluid,
+                "grains": path["granular"].as_f64().unwrap_or(f64::NAN) - inproc["grains"].as_f64().unwrap(),
+            },
+            "co_simulation_overhead": (three_ms - in_ms) / in_ms,
+            "overhead_ms_per_step": three_ms - in_ms,
+            "transport_ms_per_step": path["transport"],
+        }));
+    }
+    let column = |f: &dyn Fn(&serde_json::Value) -> f64| per_round.iter().map(f).collect::<Vec<f64>>();
+    let in_ms = column(&|r| r["in_process_ms_per_step"]["total"].as_f64().unwrap());
+    let three_ms = column(&|r| r["three_processes_ms_per_step"].as_f64().unwrap());
+    let overheads = column(&|r| r["co_simulation_overhead"].as_f64().unwrap());
+    let first = &per_round[0]["in_process_ms_per_step"];
     let figures = json!({
-        "scene": { "disks": disks, "triangles": triangles, "dt": 1e-3, "predictor_corrector": true, "steps": outcome.steps },
-        "in_process_ms_per_step": {
-            "total": in_process_ms,
-            "fluid": 1e3 * s.fluid / steps,
-            "porosity_and_forces": 1e3 * s.coupling / steps,
-            "grains": 1e3 * s.grains / steps,
-            "fluid_split": {
-                "assembly": 1e3 * s.assembly / steps,
-                "factorisation": 1e3 * s.factorisation / steps,
-                "triangular_solves": 1e3 * s.triangular / steps,
-                "newton_iterations_per_solve": s.newton_iterations as f64 / s.fluid_solves as f64,
-                "jacobians_per_solve": s.jacobians as f64 / s.fluid_solves as f64,
-            },
-            "grains_split": {
-                "prediction": 1e3 * s.prediction / steps,
-                "substeps_per_step": s.substeps as f64 / steps,
-                "potential_contacts": contacts as f64 / steps,
-                "local_solves_per_contact_and_substep": g.local_solves as f64 / (contacts as f64 / steps) / g.sub_steps as f64,
-                "retried_substeps": g.retries,
-                "unconverged_substeps": g.unconverged,
-            },
+        "scene": { "disks": first["disks"], "triangles": first["triangles"], "dt": 1e-3, "predictor_corrector": true, "steps": per_round[0]["steps"] },
+        "rounds": rounds,
+        "median": {
+            "in_process_ms_per_step": median(&in_ms),
+            "three_processes_ms_per_step": median(&three_ms),
+            "co_simulation_overhead": median(&overheads),
+            "transport_ms_per_step": median(&column(&|r| r["transport_ms_per_step"].as_f64().unwrap_or(f64::NAN))),
+            "fluid_ms_per_step": median(&column(&|r| r["in_process_ms_per_step"]["fluid"].as_f64().unwrap())),
+            "grains_ms_per_step": median(&column(&|r| r["in_process_ms_per_step"]["grains"].as_f64().unwrap())),
         },
-        "three_processes_ms_per_step": three_ms,
-        "three_processes_split_ms_per_step": {
-            "fluid": 1e3 * summary["wall_seconds"]["fluid"].as_f64().unwrap() / steps3 as f64,
-            "grains": 1e3 * summary["wall_seconds"]["grains"].as_f64().unwrap() / steps3 as f64,
-        },
-        "three_processes_critical_path_ms_per_step": path,
-        "three_processes_compute_above_in_process_ms_per_step": {
-            "fluid": path["fluid"].as_f64().unwrap_or(f64::NAN) - 1e3 * (s.fluid + s.coupling) / steps,
-            "grains": path["granular"].as_f64().unwrap_or(f64::NAN) - 1e3 * s.grains / steps,
-        },
-        "three_process_steps": steps3,
-        "co_simulation_overhead": (three_ms - in_process_ms) / in_process_ms,
-        "overhead_ms_per_step": three_ms - in_process_ms,
-        "transport_ms_per_step": path["transport"],
+        "per_round": per_round,
     });
-    eprintln!("{}", serde_json::to_string_pretty(&figures).unwrap());
+    eprintln!("{}", serde_json::to_string_pretty(&figures["median"]).unwrap());
     if let Some(dir) = report.parent() {
         std::fs::create_dir_all(dir).unwrap();
     }
