@@ -303,6 +303,19 @@ struct StepRun {
     max_substeps: u32,
 }
 
+impl StepRun {
+    /// Adds a later run of the same world to this one.
+    fn absorb(&mut self, later: StepRun) {
+        self.seconds.extend(later.seconds);
+        self.local_solves += later.local_solves;
+        self.contacts += later.contacts;
+        self.retries += later.retries;
+        self.unconverged += later.unconverged;
+        self.rebuilds += later.rebuilds;
+        self.max_substeps = self.max_substeps.max(later.max_substeps);
+    }
+}
+
 fn steps(w: &mut World, n: usize, dt: f64) -> StepRun {
     steps_within(w, n, n, f64::INFINITY, dt, None)
 }
@@ -624,46 +637,74 @@ fn step_time_fixed_depth(start: &Instant, quick: bool, report: &mut Value, out: 
     size_series(start, fixed_depth_plan(quick), Some(FIXED_DEPTH_ROWS), 0, "fixed depth", "step_time_vs_disks_fixed_depth", fixed_depth_section, report, out);
 }
 
-/// One series of settled piles: each plan's pile (square, or `rows` deep) settled then measured,
-/// those of at most `control_max` disks also at the control step; the section `section` builds
-/// is written to `report[key]` after each size.
+/// Rounds over which the sizes of a series are measured in turn: the host's speed drifts by
+/// 10-30 % over minutes, and sizes measured one after the other (as before) took it into the
+/// fitted exponent (the 33-row series gave 1.08 in one run and about 1.2 in another).
+const MEASURE_ROUNDS: usize = 5;
+
+/// A pile of a series, settled and waiting to be measured.
+struct Settled {
+    plan: SizePlan,
+    pile: Pile,
+    world: World,
+    lattice_min_gap: f64,
+    settle_info: Value,
+    run: StepRun,
+}
+
+/// One series of settled piles: each plan's pile (square, or `rows` deep) settled, then every
+/// pile measured in turn for [`MEASURE_ROUNDS`] rounds of a share of its measured steps, then
+/// those of at most `control_max` disks at the control step; the section `section` builds is
+/// written to `report[key]`.
 #[allow(clippy::too_many_arguments)]
 fn size_series(start: &Instant, plans: Vec<SizePlan>, rows: Option<usize>, control_max: usize, label: &str, key: &str, section: fn(&[Value], &[Value]) -> Value, report: &mut Value, out: &Path) {
-    let mut points = Vec::new();
-    let mut control = Vec::new();
+    let mut piles = Vec::new();
     for plan in plans {
         let pile = lattice(plan.disks, rows);
-        let mut w = pile_world(&pile, Grains::Clumps3, true, SolverMethod::Queue, RELATIVE_RESIDUAL);
-        let lattice_min_gap = min_gap(&w);
-        progress!(start, "{label}: {} disks ({} clumps, {} rows), settling {} steps at dt = {STEP_DT:.1e} s (at least {}, within {:.0} s)", w.disks.len(), dynamic_bodies(&w), pile.ny, plan.settle, plan.min_settle, plan.settle_budget);
-        let settle = steps_within(&mut w, plan.min_settle, plan.settle, plan.settle_budget, STEP_DT, Some((start, "settling")));
+        let mut world = pile_world(&pile, Grains::Clumps3, true, SolverMethod::Queue, RELATIVE_RESIDUAL);
+        let lattice_min_gap = min_gap(&world);
+        progress!(start, "{label}: {} disks ({} clumps, {} rows), settling {} steps at dt = {STEP_DT:.1e} s (at least {}, within {:.0} s)", world.disks.len(), dynamic_bodies(&world), pile.ny, plan.settle, plan.min_settle, plan.settle_budget);
+        let settle = steps_within(&mut world, plan.min_settle, plan.settle, plan.settle_budget, STEP_DT, Some((start, "settling")));
         let settle_steps = settle.seconds.len();
         let settle_info = json!({ "steps": settle_steps, "planned_steps": plan.settle, "dt_s": STEP_DT, "simulated_seconds": settle_steps as f64 * STEP_DT, "wall_seconds": settle.seconds.iter().sum::<f64>(), "local_solves": settle.local_solves, "retried_sub_steps": settle.retries, "unconverged_sub_steps": settle.unconverged });
-        progress!(start, "{label}: {settle_steps} settling steps in {:.1} s, KE/m = {:.2e} J/kg; measuring {} steps", settle.seconds.iter().sum::<f64>(), w.specific_kinetic_energy(), plan.measure);
-        let run = steps_within(&mut w, plan.min_measure, plan.measure, plan.measure_budget, STEP_DT, Some((start, "measuring")));
-        let p = point(&w, &pile, lattice_min_gap, settle_steps == plan.settle, settle_info.clone(), &run, STEP_DT);
+        progress!(start, "{label}: {settle_steps} settling steps in {:.1} s, KE/m = {:.2e} J/kg", settle.seconds.iter().sum::<f64>(), world.specific_kinetic_energy());
+        piles.push(Settled { plan, pile, world, lattice_min_gap, settle_info, run: StepRun::default() });
+    }
+    for round in 1..=MEASURE_ROUNDS {
+        for p in piles.iter_mut() {
+            let share = |n: usize| n.div_ceil(MEASURE_ROUNDS).max(1);
+            let run = steps_within(&mut p.world, share(p.plan.min_measure), share(p.plan.measure), p.plan.measure_budget / MEASURE_ROUNDS as f64, STEP_DT, None);
+            p.run.absorb(run);
+        }
+        progress!(start, "{label}: measuring, round {round} of {MEASURE_ROUNDS} done");
+    }
+    let mut points = Vec::new();
+    let mut control = Vec::new();
+    for Settled { plan, pile, mut world, lattice_min_gap, settle_info, run } in piles {
+        let settled = settle_info["steps"].as_u64() == Some(plan.settle as u64);
+        let p = point(&world, &pile, lattice_min_gap, settled, settle_info.clone(), &run, STEP_DT);
         progress!(
             start,
             "{label}: {} disks: {:.3} ms/step (median {:.3}), {:.0} local solves/step ({:.2}/contact), {:.0} contacts",
-            w.disks.len(),
+            world.disks.len(),
             p["seconds_per_step"].as_f64().unwrap_or(0.0) * 1e3,
             p["seconds_per_step_median"].as_f64().unwrap_or(0.0) * 1e3,
             p["local_solves_per_step"].as_f64().unwrap_or(0.0),
             p["local_solves_per_contact"].as_f64().unwrap_or(0.0),
             p["contacts"].as_f64().unwrap_or(0.0)
         );
-        let run_len = run.seconds.len();
         points.push(p);
         if plan.disks <= control_max {
-            progress!(start, "step time (control dt): {} disks, {} steps at dt = {CONTROL_DT:.0e} s, then measuring {}", w.disks.len(), CONTROL_SETTLE, CONTROL_MEASURE);
-            let adapt = steps(&mut w, CONTROL_SETTLE, CONTROL_DT);
-            let run = steps(&mut w, CONTROL_MEASURE, CONTROL_DT);
-            let info = json!({ "steps": settle_steps + run_len + CONTROL_SETTLE, "description": format!("the {STEP_DT} s settling and measured steps above, then {CONTROL_SETTLE} steps at {CONTROL_DT} s"), "wall_seconds_at_control_dt": adapt.seconds.iter().sum::<f64>(), "retried_sub_steps_at_control_dt": adapt.retries });
-            let p = point(&w, &pile, lattice_min_gap, settle_steps == plan.settle, info, &run, CONTROL_DT);
+            progress!(start, "step time (control dt): {} disks, {} steps at dt = {CONTROL_DT:.0e} s, then measuring {}", world.disks.len(), CONTROL_SETTLE, CONTROL_MEASURE);
+            let adapt = steps(&mut world, CONTROL_SETTLE, CONTROL_DT);
+            let control_run = steps(&mut world, CONTROL_MEASURE, CONTROL_DT);
+            let steps_before = settle_info["steps"].as_u64().unwrap_or(0) as usize + run.seconds.len();
+            let info = json!({ "steps": steps_before + CONTROL_SETTLE, "description": format!("the {STEP_DT} s settling and measured steps above, then {CONTROL_SETTLE} steps at {CONTROL_DT} s"), "wall_seconds_at_control_dt": adapt.seconds.iter().sum::<f64>(), "retried_sub_steps_at_control_dt": adapt.retries });
+            let p = point(&world, &pile, lattice_min_gap, settled, info, &control_run, CONTROL_DT);
             progress!(
                 start,
                 "step time (control dt): {} disks: {:.1} ms/step (median {:.1}), {:.0} local solves/step ({:.1}/contact)",
-                w.disks.len(),
+                world.disks.len(),
                 p["seconds_per_step"].as_f64().unwrap_or(0.0) * 1e3,
                 p["seconds_per_step_median"].as_f64().unwrap_or(0.0) * 1e3,
                 p["local_solves_per_step"].as_f64().unwrap_or(0.0),
@@ -671,9 +712,9 @@ fn size_series(start: &Instant, plans: Vec<SizePlan>, rows: Option<usize>, contr
             );
             control.push(p);
         }
-        report[key] = section(&points, &control);
-        write_report(out, report);
     }
+    report[key] = section(&points, &control);
+    write_report(out, report);
     let f = &report[key]["fit"];
     progress!(start, "{label}: exponent b = {:.3} (n log n reference {:.3}); local solves exponent {:.3}", f["b"].as_f64().unwrap_or(f64::NAN), f["b_n_log_n_reference"].as_f64().unwrap_or(f64::NAN), f["b_local_solves"].as_f64().unwrap_or(f64::NAN));
 }
@@ -728,7 +769,7 @@ fn fixed_depth_section(points: &[Value], _control: &[Value]) -> Value {
 
 fn step_section(points: &[Value], control: &[Value]) -> Value {
     json!({
-        "description": "Mean wall time of one World::advance(dt) with n_sub = 1 (checked: max_substeps) on a lattice pile after settling steps at the same dt (fewer for the big piles, within a wall-time budget: see each point's settle), with the solver's default settings: relative_residual = 0.01, under which the piles rest (see specific_kinetic_energy; at a fixed normal residual they do not, see step_time_vs_disks_fixed_residual). One thread.",
+        "description": "Mean wall time of one World::advance(dt) with n_sub = 1 (checked: max_substeps) on a lattice pile after settling steps at the same dt (fewer for the big piles, within a wall-time budget: see each point's settle), measured in 5 rounds that visit every size in turn, with the solver's default settings: relative_residual = 0.01, under which the piles rest (see specific_kinetic_energy; at a fixed normal residual they do not, see step_time_vs_disks_fixed_residual). One thread.",
         "grains": "3-disk clumps (three consecutive lattice disks of a row joined rigidly), friction 0.9 grain-grain, 0.3 grain-wall, queue solver, tolerance 1e-6 m",
         "pile": "roughly square triangular lattice between a floor and two walls (width ≈ height), radius 1.075e-3 m ± 5% deterministic jitter, horizontal spacing 2 r_max + 1e-7 m, each disk 1e-7 m above its highest support (other supports within the jitter, ≤ 0.2 mm): the pile compacts slightly while it settles",
         "dt_s": STEP_DT,
