@@ -1,6 +1,6 @@
 //! Solver benchmark (`harness = false`): contact-solve throughput, step time against the number
-//! of disks (square piles to 30k disks, piles 33 rows deep to 100k), and the study's dry columns. Progress goes to stderr; the figures go to a JSON
-//! report.
+//! of disks (square piles to 30k disks, piles 33 rows deep to 100k), and the study's dry columns.
+//! Progress goes to stderr; the figures go to a JSON report.
 //!
 //!     cargo bench -p granular --bench solver                  # everything (columns take minutes)
 //!     cargo bench -p granular --bench solver -- --no-columns  # without the study columns
@@ -623,8 +623,9 @@ const FIXED_DEPTH_ROWS: usize = 33;
 
 /// Piles of 1k to 100k disks, all [`FIXED_DEPTH_ROWS`] rows deep (the 100k pile 3,030 disks
 /// wide). A pile released from rest builds its force network in O(L²) sweeps over its L rows
-/// (see [`step_plan`]), so at a fixed depth every size settles as the 1k pile does, and the
-/// series reaches 100k disks, which the square piles cannot.
+/// (see [`step_plan`]), so at a fixed depth settling stays affordable and the series reaches
+/// 100k disks, which the square piles cannot (the 100k pile settles its 400 steps in 51-55 s, 34 s
+/// of them in its first two steps, against 0.3 s for the 1k pile).
 fn fixed_depth_plan(quick: bool) -> Vec<SizePlan> {
     [1_000, 3_000, 10_000, 30_000, 100_000]
         .into_iter()
@@ -638,8 +639,8 @@ fn step_time_fixed_depth(start: &Instant, quick: bool, report: &mut Value, out: 
 }
 
 /// Rounds over which the sizes of a series are measured in turn: the host's speed drifts by
-/// 10-30 % over minutes, and sizes measured one after the other (as before) took it into the
-/// fitted exponent (the 33-row series gave 1.08 in one run and about 1.2 in another).
+/// 10-30 % over minutes, and sizes measured one after the other took it into the fitted
+/// exponent (the 33-row series gave from 1.08 to about 1.2 that way).
 const MEASURE_ROUNDS: usize = 5;
 
 /// A pile of a series, settled and waiting to be measured.

@@ -32,8 +32,8 @@
 //! zstd's worker threads would compete with the solvers for the machine's cores. At level
 //! [`ZSTD_LEVEL`] = 1, not the writer's default 3: on the coupled bench scene (200 steps, three
 //! processes, sampled with `perf record`) the coupler used 0.44 s of CPU against 0.81 s at 3,
-//! for a log of 29.4 MB against 28.1 MB (lz4: 32.6 MB, uncompressed 52.6 MB). On two cores, the
-//! coupler's recording takes its CPU from the same two cores as the solvers.
+//! for a log of 29.4 MB against 28.1 MB (lz4: 32.6 MB, uncompressed 52.6 MB). On a machine of two
+//! cores, what the coupler spends is taken from the solvers of the run.
 //!
 //! # A run that fails
 //!
