@@ -649,6 +649,7 @@ struct Settled {
     pile: Pile,
     world: World,
     lattice_min_gap: f64,
+    settle_steps: usize,
     settle_info: Value,
     run: StepRun,
 }
@@ -669,7 +670,7 @@ fn size_series(start: &Instant, plans: Vec<SizePlan>, rows: Option<usize>, contr
         let settle_steps = settle.seconds.len();
         let settle_info = json!({ "steps": settle_steps, "planned_steps": plan.settle, "dt_s": STEP_DT, "simulated_seconds": settle_steps as f64 * STEP_DT, "wall_seconds": settle.seconds.iter().sum::<f64>(), "local_solves": settle.local_solves, "retried_sub_steps": settle.retries, "unconverged_sub_steps": settle.unconverged });
         progress!(start, "{label}: {settle_steps} settling steps in {:.1} s, KE/m = {:.2e} J/kg", settle.seconds.iter().sum::<f64>(), world.specific_kinetic_energy());
-        piles.push(Settled { plan, pile, world, lattice_min_gap, settle_info, run: StepRun::default() });
+        piles.push(Settled { plan, pile, world, lattice_min_gap, settle_steps, settle_info, run: StepRun::default() });
     }
     for round in 1..=MEASURE_ROUNDS {
         for p in piles.iter_mut() {
@@ -681,8 +682,8 @@ fn size_series(start: &Instant, plans: Vec<SizePlan>, rows: Option<usize>, contr
     }
     let mut points = Vec::new();
     let mut control = Vec::new();
-    for Settled { plan, pile, mut world, lattice_min_gap, settle_info, run } in piles {
-        let settled = settle_info["steps"].as_u64() == Some(plan.settle as u64);
+    for Settled { plan, pile, mut world, lattice_min_gap, settle_steps, settle_info, run } in piles {
+        let settled = settle_steps == plan.settle;
         let p = point(&world, &pile, lattice_min_gap, settled, settle_info.clone(), &run, STEP_DT);
         progress!(
             start,
@@ -699,8 +700,7 @@ fn size_series(start: &Instant, plans: Vec<SizePlan>, rows: Option<usize>, contr
             progress!(start, "step time (control dt): {} disks, {} steps at dt = {CONTROL_DT:.0e} s, then measuring {}", world.disks.len(), CONTROL_SETTLE, CONTROL_MEASURE);
             let adapt = steps(&mut world, CONTROL_SETTLE, CONTROL_DT);
             let control_run = steps(&mut world, CONTROL_MEASURE, CONTROL_DT);
-            let steps_before = settle_info["steps"].as_u64().unwrap_or(0) as usize + run.seconds.len();
-            let info = json!({ "steps": steps_before + CONTROL_SETTLE, "description": format!("the {STEP_DT} s settling and measured steps above, then {CONTROL_SETTLE} steps at {CONTROL_DT} s"), "wall_seconds_at_control_dt": adapt.seconds.iter().sum::<f64>(), "retried_sub_steps_at_control_dt": adapt.retries });
+            let info = json!({ "steps": settle_steps + run.seconds.len() + CONTROL_SETTLE, "description": format!("the {STEP_DT} s settling and measured steps above, then {CONTROL_SETTLE} steps at {CONTROL_DT} s"), "wall_seconds_at_control_dt": adapt.seconds.iter().sum::<f64>(), "retried_sub_steps_at_control_dt": adapt.retries });
             let p = point(&world, &pile, lattice_min_gap, settled, info, &control_run, CONTROL_DT);
             progress!(
                 start,
