@@ -90,9 +90,9 @@ pub fn residual<T: Scalar>(e: &ElementData, k: &Physics, x: &[T; DOFS]) -> [T; D
     let u: [[T; 2]; 3] = std::array::from_fn(|i| [v(i, 0) * (1.0 / e.phi[i]), v(i, 1) * (1.0 / e.phi[i])]);
     let grad_of = |f: [T; 3]| -> [T; 2] {
         let mut g = [T::ZERO; 2];
-        for i in 0..3 {
-            g[0] += f[i] * e.grad[i][0];
-            g[1] += f[i] * e.grad[i][1];
+        for (fi, gi) in f.iter().zip(&e.grad) {
+            g[0] += *fi * gi[0];
+            g[1] += *fi * gi[1];
         }
         g
     };
