@@ -270,7 +270,7 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
                 if FRICTION {
                     d[1] += du.dot(&perp(row.n)) + dw * row.ct;
                 }
-                if (d[0].abs() > tol_normal || d[1].abs() > tol) && !queued[o] {
+                if out_of_tolerance(d, tol, tol_normal) && !queued[o] {
                     queued[o] = true;
                     queue.push_back(row.contact);
                 }
@@ -278,6 +278,13 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
         }
     }
     SolveReport { local_solves: work, converged: true }
+}
+
+/// Whether a contact's drift (ΔU_n, ΔU_t) puts it back in the queue: its normal part beyond
+/// `tol_normal` or its tangential part beyond `tol` (m/s).
+#[inline]
+fn out_of_tolerance(drift: &[f64; 2], tol: f64, tol_normal: f64) -> bool {
+    drift[0].abs() > tol_normal || drift[1].abs() > tol
 }
 
 /// Stage 1 of the queue: one Gauss–Seidel sweep over every contact in order, with no
@@ -312,7 +319,7 @@ fn queue_drifting<const FRICTION: bool>(contacts: &[Contact], bodies: &Bodies, s
         let (un, ut) = c.relative_velocity(bodies);
         let d = [un - solution[i][0], if FRICTION { ut - solution[i][1] } else { 0.0 }];
         drift[i] = d;
-        if d[0].abs() > tol_normal || d[1].abs() > tol {
+        if out_of_tolerance(&d, tol, tol_normal) {
             queued[i] = true;
             queue.push_back(i as u32);
         }
