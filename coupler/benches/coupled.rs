@@ -74,7 +74,7 @@ fn workspace() -> PathBuf {
 const ROUNDS: usize = 3;
 
 /// The in-process run: its per-step figures and the number of steps.
-fn in_process(scene: &CoupledScene, scratch: &Path) -> (serde_json::Value, f64, u64) {
+fn in_process(scene: &CoupledScene, scratch: &Path) -> (serde_json::Value, u64) {
     let mut contacts = 0usize;
     let (outcome, coupled) = run_in_process(scene, &scratch.join("inprocess"), |c| contacts += c.grains.world.contacts.len()).expect("in-process run");
     let g = coupled.grains.world.stats;
@@ -104,7 +104,7 @@ fn in_process(scene: &CoupledScene, scratch: &Path) -> (serde_json::Value, f64, 
             "unconverged_substeps": g.unconverged,
         },
     });
-    (figures, 1e3 * (s.fluid + s.coupling) / steps, outcome.steps)
+    (figures, outcome.steps)
 }
 
 /// The three-process run (`coupler run`): its summary.
@@ -140,7 +140,9 @@ fn main() {
     let mut per_round = Vec::new();
     for round in 1..=rounds {
         eprintln!("round {round}/{rounds}: {STEPS} coupled steps in one process, then in three");
-        let (inproc, inproc_fluid, steps) = in_process(&scene, &scratch);
+        let (inproc, steps) = in_process(&scene, &scratch);
+        // The fluid process also computes the porosity and the forces.
+        let inproc_fluid = inproc["fluid"].as_f64().unwrap() + inproc["porosity_and_forces"].as_f64().unwrap();
         let summary = three_processes(&text, &scratch);
         let three_ms = summary["wall_seconds"]["mean_step_ms"].as_f64().unwrap();
         let steps3 = summary["steps"].as_u64().unwrap() as f64;
