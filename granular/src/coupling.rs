@@ -32,6 +32,7 @@ impl Participant {
             Some(f) => set_fluid_forces(&mut self.world, f),
             None => self.world.external_force.clear(),
         }
+
         let unconverged = self.world.stats.unconverged;
         let substeps = self.advance_from_prediction(dt)?;
         Ok(GrainStep { substeps, unconverged: (self.world.stats.unconverged - unconverged) as u32 })
@@ -93,7 +94,13 @@ pub fn disk_states(world: &World, volume_scale: f64) -> Vec<DiskState> {
 
 /// Sets each grain's external load from the disks' interaction forces: F_k = Σ_{i∈k} f_i and
 /// T_k = Σ_{i∈k} (x_i − x_k) × f_i, with f_i = drag + pressure force at the disk's centre.
+///
+/// If the grains had no external load before (the first step of an immersed run, prepared dry),
+/// the contact forces kept for the warm start carry the grains' full weight, and are scaled by
+/// the [`load_ratio`] λ first: a packing at rest under its weight W with contact forces R is in
+/// equilibrium under λW with the forces λR, which stay inside every Coulomb cone.
 pub fn set_fluid_forces(world: &mut World, forces: &[DiskForce]) {
+    let was_dry = world.external_force.is_empty();
     let n = world.bodies.len();
     world.external_force = vec![Vec2::zeros(); n];
     world.external_torque = vec![0.0; n];
@@ -104,6 +111,28 @@ pub fn set_fluid_forces(world: &mut World, forces: &[DiskForce]) {
         world.external_force[k] += force;
         world.external_torque[k] += r.x * force.y - r.y * force.x;
     }
+    if let (true, Some(lambda)) = (was_dry, load_ratio(world)) {
+        for c in &mut world.broad.candidates {
+            c.force_n *= lambda;
+            c.force_t *= lambda;
+        }
+    }
+}
+
+/// The fraction of the grains' weight left to them by the external forces,
+/// λ = max(0, Σ_k (m_k g + F_k)·ĝ / Σ_k m_k |g|) over the dynamic grains, ĝ = g/|g|: 1 − ρ_f/ρ_s
+/// for grains of density ρ_s in a fluid of density ρ_f at rest (buoyancy alone). `None` without
+/// gravity or dynamic grains.
+pub fn load_ratio(world: &World) -> Option<f64> {
+    let g = world.gravity.norm();
+    let b = &world.bodies;
+    let weight: f64 = (0..b.len()).filter(|&k| b.is_dynamic(k)).map(|k| b.mass[k] * g).sum();
+    if weight <= 0.0 {
+        return None;
+    }
+    let down = world.gravity / g;
+    let load: f64 = (0..b.len()).filter(|&k| b.is_dynamic(k)).map(|k| b.mass[k] * g + world.external_force[k].dot(&down)).sum();
+    Some((load / weight).max(0.0))
 }
 
 /// The total force of the fluid on the grains, Σ_i f_i (N/m): the momentum the fluid must lose.
@@ -155,5 +184,24 @@ mod tests {
         w.free_velocity(1e-3);
         assert!((w.bodies.velocity[0].y - 1e-3 * 2e-3 / w.bodies.mass[0]).abs() < 1e-15);
         assert!((w.bodies.omega[0] - 1e-3 * r.x * 2e-3 / w.bodies.inertia[0]).abs() < 1e-12);
+    }
+
+    /// Buoyancy alone, f_i = −ρ_f π r_i² g on every disk, leaves the grain the fraction
+    /// 1 − ρ_f/ρ_s of its weight (ρ_s = 2000, ρ_f = 1000 kg/m³: λ = 1/2, to rounding). The first
+    /// fluid forces scale the warm-start forces by λ; the next ones, on a world already loaded,
+    /// leave them as they are.
+    #[test]
+    fn the_first_fluid_forces_scale_the_warm_start_by_the_load_ratio() {
+        let mut w = rod();
+        w.gravity = Vec2::new(0.0, -9.81);
+        w.broad.candidates.push(crate::pipeline::Candidate { key: crate::dynamics::ContactKey::DiskSegment { disk: 0, segment: 0 }, force_n: 2.0, force_t: -0.4 });
+        let buoyancy: Vec<DiskForce> = w.disks.radius.iter().map(|r| DiskForce { drag: [0.0; 2], pressure: [0.0, 1000.0 * PI * r * r * 9.81] }).collect();
+        set_fluid_forces(&mut w, &buoyancy);
+        let lambda = load_ratio(&w).unwrap();
+        assert!((lambda - 0.5).abs() < 1e-14, "λ = {lambda}");
+        let c = w.broad.candidates[0];
+        assert_eq!((c.force_n, c.force_t), (2.0 * lambda, -0.4 * lambda));
+        set_fluid_forces(&mut w, &buoyancy);
+        assert_eq!(w.broad.candidates[0].force_n, 2.0 * lambda);
     }
 }

@@ -48,7 +48,8 @@ fn bulk_area_fraction(disks: &[(usize, granular::geometry::Vec2, f64)], height: 
 
 /// Over 20 seeds the near-aligned N(0.3, 0.1) column always prepares (random sequential addition
 /// used to give up for 5 of them), and its bulk area fraction is that of settled rods. Measured:
-/// bulk 0.647 ± 0.026 (standard error of the mean 0.006), whole column 0.603 ± 0.014 (its top
+/// bulk 0.648 ± 0.021 (standard error of the mean 0.005; 0.647 ± 0.026 when every preparation
+/// stage started from zero contact forces), whole column 0.603 ± 0.014 (its top
 /// disk sets the height, so the rough surface counts). Settled columns of such grains reach
 /// 0.66–0.70 (DESIGN.md §6) over their bulk; this column is only five grain lengths wide and
 /// its bulk window lies within a grain length of the walls, which loosen the packing, so the
@@ -91,7 +92,7 @@ fn prepared_column_is_dense_without_overlap_and_keeps_its_orientations() {
         }
     }
     // The bulk area fraction of this seed within 3 standard deviations of the 20-seed mean
-    // (0.647 ± 0.026, see the seed test below).
+    // (0.647 ± 0.026 before the stages carried their contact forces, see the seed test below).
     let height = disks.iter().map(|d| d.1.y + d.2).fold(0.0, f64::max);
     let fraction = bulk_area_fraction(&disks, height);
     assert!((0.569..=0.725).contains(&fraction), "bulk area fraction {fraction}");
@@ -110,4 +111,32 @@ fn preparation_is_deterministic() {
     let b = build_world(&scene(0.0, 10.0, 9), &mut |_, _| {}).unwrap();
     let (pa, pb) = (Packing::from_world(&a.world), Packing::from_world(&b.world));
     assert_eq!(serde_json::to_string(&pa).unwrap(), serde_json::to_string(&pb).unwrap());
+}
+
+/// The prepared world starts from the contact forces its column settled with, not from zero. Its
+/// first step then costs what the steps of the settled column cost (the closed column at rest,
+/// KE/m about 1e-8 J/kg: measured 4.5 local solves per contact, then at most 30 over the next
+/// three steps), where from zero the Gauss–Seidel solve rebuilds the whole force network through
+/// every layer of the column (measured 1,009 local solves per contact, its sub-step halved for
+/// lack of convergence). Asserted: the first step no dearer than the dearest of the next three,
+/// and from zero more than ten times that.
+#[test]
+fn a_prepared_column_starts_from_its_settled_contact_forces() {
+    let loaded = scene(0.3, 0.1, 5);
+    let prepared = build_world(&loaded, &mut |_, _| {}).unwrap();
+    let dt = loaded.scene.time.dt;
+    let step = |world: &mut granular::pipeline::World| {
+        let before = world.stats.local_solves;
+        world.advance(dt);
+        (world.stats.local_solves - before) as f64 / world.contacts.len() as f64
+    };
+    let mut world = prepared.world.clone();
+    let first = step(&mut world);
+    let settled = (0..3).map(|_| step(&mut world)).fold(0.0, f64::max);
+    let mut cold = prepared.world.clone();
+    cold.broad.candidates.clear();
+    let from_zero = step(&mut cold);
+    eprintln!("local solves per contact: first step {first:.2}, next three at most {settled:.2}, first from zero {from_zero:.2}");
+    assert!(first <= settled, "first step {first} against {settled}");
+    assert!(from_zero > 10.0 * settled, "from zero {from_zero} against {settled}");
 }

@@ -157,8 +157,12 @@ fn packing_written_by_a_run_restarts_the_same_grains() {
     // packing) within the solver tolerance of A's column width.
     assert_eq!(number(&b, "initial_height"), number(&a, "initial_height"));
     assert!((number(&b, "R_i") - number(&a, "R_i")).abs() <= 1e-5, "R_i: A {} vs B {}", number(&a, "R_i"), number(&b, "R_i"));
-    // B's packing.json (the grains it started from) holds A's grains, to rounding.
-    assert_same_grains(&parse_json(&packing), &parse_json(&out_b.join("packing.json")), 1e-12);
+    // B's packing.json (the grains it started from) holds A's grains, to rounding, and A's
+    // force network exactly: B's first step starts from the forces A's column settled with.
+    let (packing_a, packing_b) = (parse_json(&packing), parse_json(&out_b.join("packing.json")));
+    assert_same_grains(&packing_a, &packing_b, 1e-12);
+    assert!(!get(&packing_a, "contacts").as_array().expect("contacts").is_empty(), "A's packing has no contact forces");
+    assert_eq!(get(&packing_a, "contacts"), get(&packing_b, "contacts"), "B does not start from A's contact forces");
 
     // The same packing named relative to the scene file.
     let scene_c = dir.write("relative.toml", &tiny_packing_scene("a/packing.json"));

@@ -272,6 +272,23 @@ fn packing_with_no_grains_is_rejected() {
 }
 
 #[test]
+fn packing_contact_with_a_missing_grain_is_named() {
+    // Two grains (0 and 1); contact 0 names a grain 5.
+    let json = packing("grainflow-packing", 1, &[grain(0.004, R), grain(0.012, R)]);
+    let contacts = r#", "contacts": [{"grain": 5, "disk": 0, "other": {"wall": 0}, "normal_force": 1.0, "tangential_force": 0.0}]}"#;
+    let json = json.trim_end().strip_suffix('}').expect("a JSON object").to_string() + contacts;
+    assert_packing_error("contact_grain", &json, &["contacts[0]", "grain 5"]);
+}
+
+#[test]
+fn packing_contact_with_a_negative_normal_force_is_named() {
+    let json = packing("grainflow-packing", 1, &[grain(0.004, R), grain(0.012, R)]);
+    let contacts = r#", "contacts": [{"grain": 0, "disk": 0, "other": {"wall": 0}, "normal_force": -1.0, "tangential_force": 0.0}]}"#;
+    let json = json.trim_end().strip_suffix('}').expect("a JSON object").to_string() + contacts;
+    assert_packing_error("contact_force", &json, &["contacts[0]", "normal_force ≥ 0", "-1"]);
+}
+
+#[test]
 fn missing_packing_file_is_reported() {
     let dir = TempDir::new("missing_packing");
     let scene = dir.write("missing_packing.toml", &tiny_packing_scene("no_such_packing.json"));

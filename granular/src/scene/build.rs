@@ -40,7 +40,8 @@ pub fn world_settings(scene: &Scene, max_radius: f64) -> (WorldSettings, Frictio
 }
 
 /// A world with the box (floor, left and right walls of height `wall_height`), a gate at
-/// x = `gate_x` and the grains of `packing`. Returns the world and the gate's segment.
+/// x = `gate_x` (segments 0 to 3, [`crate::output::packing::WALLS`]) and the grains of `packing`,
+/// warm-started with its contact forces. Returns the world and the gate's segment.
 pub fn world_from_packing(scene: &Scene, packing: &Packing, gate_x: f64, wall_height: f64) -> (World, usize) {
     let max_radius = packing.grains.iter().flat_map(|g| g.disks.iter().map(|d| d.radius)).fold(0.0, f64::max);
     let (settings, friction) = world_settings(scene, max_radius);
@@ -56,6 +57,10 @@ pub fn world_from_packing(scene: &Scene, packing: &Packing, gate_x: f64, wall_he
         world.bodies.velocity[k] = Vec2::from(g.velocity);
         world.bodies.omega[k] = g.angular_velocity;
     }
+    // The list is stale (grains were added): its first rebuild keeps these forces for the pairs
+    // it finds. From zero instead, a column at rest must rebuild the network that holds its
+    // weight through every layer (the coupled bench's first step: 1.4 M local solves, 170 ms).
+    world.broad.candidates = packing.candidates();
     (world, gate)
 }
 

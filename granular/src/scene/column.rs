@@ -30,13 +30,14 @@ pub struct PreparationStage {
 }
 
 /// Prepares the settled column of `column` (deterministic for a given seed) and returns it as a
-/// packing at rest (velocities set to zero), grains ordered bottom to top, with its stages.
+/// packing at rest (velocities set to zero) with the contact forces it settled with, grains
+/// ordered bottom to top, and its stages.
 pub fn prepare_column(scene: &Scene, column: &Column, path: &Path, progress: &mut dyn FnMut(&str, &World)) -> Result<(Packing, Vec<PreparationStage>), SceneError> {
     let mut rng = ChaCha8Rng::seed_from_u64(column.seed);
     let height = column.aspect_ratio * column.width;
     let (grains, top) = random_sequential_addition(column, height, &mut rng, path)?;
     let walls = top.max(scene.domain.height);
-    let mut packing = Packing { format: FORMAT.into(), version: VERSION, grains };
+    let mut packing = Packing { format: FORMAT.into(), version: VERSION, grains, contacts: Vec::new() };
     let criterion = RestCriterion {
         dt: scene.time.dt,
         rest_energy: scene.time.rest_energy,
@@ -57,16 +58,20 @@ pub fn prepare_column(scene: &Scene, column: &Column, path: &Path, progress: &mu
         stages.push(PreparationStage { stage: stage.into(), simulated_time: world.time, sub_steps: world.stats.sub_steps, at_rest, grains: packing.grains.len() });
         Packing::from_world(&world)
     };
+    // Each stage starts from the contact forces the previous one ended with (they travel in the
+    // packing), so that only the first builds its force network from zero.
     let rest = scene.time.rest_energy;
     packing = settle(&packing, "fall", column.preparation.freeze_rotations, column.preparation.fall_energy.max(rest));
     packing = settle(&packing, "release", false, rest);
-    packing.grains.retain(|g| g.position[1] <= height);
-    packing = settle(&packing, "settle", false, rest);
+    let kept: Vec<usize> = (0..packing.grains.len()).filter(|&g| packing.grains[g].position[1] <= height).collect();
+    packing = settle(&packing.reorder(&kept), "settle", false, rest);
+    let mut order: Vec<usize> = (0..packing.grains.len()).collect();
+    order.sort_by(|&a, &b| packing.grains[a].position[1].total_cmp(&packing.grains[b].position[1]));
+    packing = packing.reorder(&order);
     for g in &mut packing.grains {
         g.velocity = [0.0, 0.0];
         g.angular_velocity = 0.0;
     }
-    packing.grains.sort_by(|a, b| a.position[1].total_cmp(&b.position[1]));
     Ok((packing, stages))
 }
 
