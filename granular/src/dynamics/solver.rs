@@ -217,8 +217,9 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
     let adjacency = Adjacency::new(contacts, bodies);
     let mut solution = vec![[0.0f64; 2]; contacts.len()];
     let signs = sweep_once::<FRICTION>(contacts, bodies, &mut solution);
-    // Per contact: the change (ΔU_n, ΔU_t) of its relative velocity since its last relaxation.
-    let (mut queue, mut queued, mut drift) = queue_drifting::<FRICTION>(contacts, bodies, &solution, tol, tol_normal);
+    // Per contact: the change (ΔU_n, ΔU_t) of its relative velocity since its last relaxation
+    // (QUEUED while it waits in the queue).
+    let (mut queue, mut drift) = queue_drifting::<FRICTION>(contacts, bodies, &solution, tol, tol_normal);
     // Per contact: sign of its last normal impulse increment, and how many sign flips in a row.
     let mut last_sign = signs;
     let mut flips = vec![0u8; contacts.len()];
@@ -228,7 +229,6 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
             return SolveReport { local_solves: work, converged: false };
         }
         let ci = ci as usize;
-        queued[ci] = false;
         drift[ci] = [0.0, 0.0];
         work += 1;
         let c = &mut contacts[ci];
@@ -250,7 +250,7 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
             dpn *= RELAXATION;
             dpt *= RELAXATION;
             if left * change > tol {
-                queued[ci] = true;
+                drift[ci] = QUEUED;
                 queue.push_back(ci as u32);
             }
         }
@@ -270,8 +270,8 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
                 if FRICTION {
                     d[1] += du.dot(&perp(row.n)) + dw * row.ct;
                 }
-                if out_of_tolerance(d, tol, tol_normal) && !queued[o] {
-                    queued[o] = true;
+                if out_of_tolerance(d, tol, tol_normal) {
+                    *d = QUEUED;
                     queue.push_back(row.contact);
                 }
             }
@@ -280,8 +280,13 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
     SolveReport { local_solves: work, converged: true }
 }
 
+/// The drift of a contact in the queue: NaN stays NaN whatever is added to it and fails every
+/// comparison, so a queued contact is never queued twice, without a flag to read in the
+/// propagation loop (its drift is set to zero when it is popped).
+const QUEUED: [f64; 2] = [f64::NAN, f64::NAN];
+
 /// Whether a contact's drift (ΔU_n, ΔU_t) puts it back in the queue: its normal part beyond
-/// `tol_normal` or its tangential part beyond `tol` (m/s).
+/// `tol_normal` or its tangential part beyond `tol` (m/s); never for a queued one ([`QUEUED`]).
 #[inline]
 fn out_of_tolerance(drift: &[f64; 2], tol: f64, tol_normal: f64) -> bool {
     drift[0].abs() > tol_normal || drift[1].abs() > tol
@@ -309,22 +314,21 @@ fn sweep_once<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodie
 /// the contacts whose drift exceeds the tolerances, in reverse contact order: the sweep's last
 /// contacts are the freshest, and a backward pass after the forward sweep (a symmetric
 /// Gauss–Seidel) converges faster — on the bench's settled 3k pile at Δt = 1e-3 s, 1.17 local
-/// solves per contact against 1.92 in contact order. Returns the queue, the queued flags and the
-/// drifts.
-fn queue_drifting<const FRICTION: bool>(contacts: &[Contact], bodies: &Bodies, solution: &[[f64; 2]], tol: f64, tol_normal: f64) -> (VecDeque<u32>, Vec<bool>, Vec<[f64; 2]>) {
+/// solves per contact against 1.92 in contact order. Returns the queue and the drifts ([`QUEUED`]
+/// for the queued contacts).
+fn queue_drifting<const FRICTION: bool>(contacts: &[Contact], bodies: &Bodies, solution: &[[f64; 2]], tol: f64, tol_normal: f64) -> (VecDeque<u32>, Vec<[f64; 2]>) {
     let mut queue = VecDeque::new();
-    let mut queued = vec![false; contacts.len()];
     let mut drift = vec![[0.0f64; 2]; contacts.len()];
     for (i, c) in contacts.iter().enumerate().rev() {
         let (un, ut) = c.relative_velocity(bodies);
         let d = [un - solution[i][0], if FRICTION { ut - solution[i][1] } else { 0.0 }];
         drift[i] = d;
         if out_of_tolerance(&d, tol, tol_normal) {
-            queued[i] = true;
+            drift[i] = QUEUED;
             queue.push_back(i as u32);
         }
     }
-    (queue, queued, drift)
+    (queue, drift)
 }
 
 /// Plain non-linear Gauss–Seidel: sweep all contacts in order until one sweep changes no
