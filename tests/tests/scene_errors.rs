@@ -271,20 +271,21 @@ fn packing_with_no_grains_is_rejected() {
     assert_packing_error("no_grains", &json, &["key `grains`", "at least one grain"]);
 }
 
+/// Two grains apart (0 and 1) and the one contact `contact` (JSON), as packing JSON.
+fn packing_with_contact(contact: &str) -> String {
+    let json = packing("grainflow-packing", 1, &[grain(0.004, R), grain(0.012, R)]);
+    json.trim_end().strip_suffix('}').expect("a JSON object").to_string() + &format!(", \"contacts\": [{contact}]}}")
+}
+
 #[test]
 fn packing_contact_with_a_missing_grain_is_named() {
-    // Two grains (0 and 1); contact 0 names a grain 5.
-    let json = packing("grainflow-packing", 1, &[grain(0.004, R), grain(0.012, R)]);
-    let contacts = r#", "contacts": [{"grain": 5, "disk": 0, "other": {"wall": 0}, "normal_force": 1.0, "tangential_force": 0.0}]}"#;
-    let json = json.trim_end().strip_suffix('}').expect("a JSON object").to_string() + contacts;
+    let json = packing_with_contact(r#"{"grain": 5, "disk": 0, "other": {"wall": 0}, "normal_force": 1.0, "tangential_force": 0.0}"#);
     assert_packing_error("contact_grain", &json, &["contacts[0]", "grain 5"]);
 }
 
 #[test]
 fn packing_contact_with_a_negative_normal_force_is_named() {
-    let json = packing("grainflow-packing", 1, &[grain(0.004, R), grain(0.012, R)]);
-    let contacts = r#", "contacts": [{"grain": 0, "disk": 0, "other": {"wall": 0}, "normal_force": -1.0, "tangential_force": 0.0}]}"#;
-    let json = json.trim_end().strip_suffix('}').expect("a JSON object").to_string() + contacts;
+    let json = packing_with_contact(r#"{"grain": 0, "disk": 0, "other": {"wall": 0}, "normal_force": -1.0, "tangential_force": 0.0}"#);
     assert_packing_error("contact_force", &json, &["contacts[0]", "normal_force ≥ 0", "-1"]);
 }
 
