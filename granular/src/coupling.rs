@@ -32,7 +32,6 @@ impl Participant {
             Some(f) => set_fluid_forces(&mut self.world, f),
             None => self.world.external_force.clear(),
         }
-
         let unconverged = self.world.stats.unconverged;
         let substeps = self.advance_from_prediction(dt)?;
         Ok(GrainStep { substeps, unconverged: (self.world.stats.unconverged - unconverged) as u32 })
