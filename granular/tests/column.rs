@@ -48,7 +48,7 @@ fn bulk_area_fraction(disks: &[(usize, granular::geometry::Vec2, f64)], height: 
 
 /// Over 20 seeds the near-aligned N(0.3, 0.1) column always prepares (random sequential addition
 /// used to give up for 5 of them), and its bulk area fraction is that of settled rods. Measured:
-/// bulk 0.648 ± 0.021 (standard error of the mean 0.005; 0.647 ± 0.026 when every preparation
+/// bulk 0.647 ± 0.021 (standard error of the mean 0.005; 0.647 ± 0.026 when every preparation
 /// stage started from zero contact forces), whole column 0.603 ± 0.014 (its top
 /// disk sets the height, so the rough surface counts). Settled columns of such grains reach
 /// 0.66–0.70 (DESIGN.md §6) over their bulk; this column is only five grain lengths wide and
@@ -115,11 +115,12 @@ fn preparation_is_deterministic() {
 
 /// The prepared world starts from the contact forces its column settled with, not from zero. Its
 /// first step then costs what the steps of the settled column cost (the closed column at rest,
-/// KE/m about 1e-8 J/kg: measured 4.5 local solves per contact, then at most 30 over the next
+/// KE/m about 1e-8 J/kg: measured 1.07 local solves per contact, then at most 1.08 over the next
 /// three steps), where from zero the Gauss–Seidel solve rebuilds the whole force network through
-/// every layer of the column (measured 1,009 local solves per contact, its sub-step halved for
-/// lack of convergence). Asserted: the first step no dearer than the dearest of the next three,
-/// and from zero more than ten times that.
+/// every layer of the column (measured 948 local solves per contact, its sub-step halved for lack
+/// of convergence). Asserted: the first step within 1.5 times the dearest of the next three (a
+/// warm start that is the settled network, not an exact copy of a later step's), and from zero
+/// more than 100 times that (a tenth of the measured ratio).
 #[test]
 fn a_prepared_column_starts_from_its_settled_contact_forces() {
     let loaded = scene(0.3, 0.1, 5);
@@ -137,6 +138,6 @@ fn a_prepared_column_starts_from_its_settled_contact_forces() {
     cold.broad.candidates.clear();
     let from_zero = step(&mut cold);
     eprintln!("local solves per contact: first step {first:.2}, next three at most {settled:.2}, first from zero {from_zero:.2}");
-    assert!(first <= settled, "first step {first} against {settled}");
-    assert!(from_zero > 10.0 * settled, "from zero {from_zero} against {settled}");
+    assert!(first <= 1.5 * settled, "first step {first} against {settled}");
+    assert!(from_zero > 100.0 * settled, "from zero {from_zero} against {settled}");
 }
