@@ -199,7 +199,7 @@ fn normal_residual(bodies: &Bodies, tol_velocity: f64, settings: &SolverSettings
 /// ΔU_o = H_o (Δu, Δω); these changes accumulate per contact, with their signs, since its own last
 /// relaxation, and a contact is queued again once its accumulated change exceeds the velocity
 /// tolerance (tolerance/2)/Δt in either component ([`SolverSettings::normal_residual`] of it in the
-/// normal one; the normal one only for a contact left open, [`OPENED`]).
+/// normal one; the normal one only for a contact left open, [`kept_drift`]).
 /// When the queue empties, every contact's relative velocity is within that tolerance of one
 /// that satisfies its law, i.e. every law holds to within half the geometric tolerance in
 /// position over the step. (Accumulating the signs keeps changes that cancel, from the two sides
@@ -233,7 +233,7 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
         work += 1;
         let c = &mut contacts[ci];
         let (mut dpn, mut dpt, change) = local_increment::<FRICTION>(c, bodies);
-        drift[ci] = if c.impulse_n + dpn == 0.0 { OPENED } else { [0.0, 0.0] };
+        drift[ci] = kept_drift([0.0, 0.0], c.impulse_n + dpn);
         if change == 0.0 {
             continue;
         }
@@ -286,13 +286,17 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
 /// propagation loop (its drift is set to zero when it is popped).
 const QUEUED: [f64; 2] = [f64::NAN, f64::NAN];
 
-/// The drift of a contact just relaxed to P = 0 (open): its law, P = 0 with u_free,n ≥ 0, holds
-/// whatever its tangential velocity, so only its normal drift can queue it again (a NaN
-/// tangential drift never does). Queued on its tangential drift as well, it was relaxed to no
-/// change: over 50 grain predictions of the coupled bench's scene from five fixed states, 1.67 M
-/// local solves instead of 1.96 M, and 3.43-4.82 ms per prediction against 3.84-5.26 ms (medians
-/// of 7 runs in turn: 3.73 and 4.35 ms).
-const OPENED: [f64; 2] = [0.0, f64::NAN];
+/// The drift `drift` a contact keeps while its normal impulse is `impulse_n`: as it is, or for an
+/// open contact (P_n = 0) with a NaN tangential part. An open contact's law, P = 0 with
+/// u_free,n ≥ 0, holds whatever its tangential velocity, so only its normal drift can queue it
+/// again (a NaN tangential drift never does). Queued on its tangential drift as well, it was
+/// relaxed to no change: over 50 grain predictions of the coupled bench's scene from five fixed
+/// states, 1.67 M local solves instead of 1.96 M, and 3.43-4.82 ms per prediction against
+/// 3.84-5.26 ms (medians of 7 runs in turn: 3.73 and 4.35 ms).
+#[inline]
+fn kept_drift(drift: [f64; 2], impulse_n: f64) -> [f64; 2] {
+    if impulse_n == 0.0 { [drift[0], f64::NAN] } else { drift }
+}
 
 /// Whether a contact's drift (ΔU_n, ΔU_t) puts it back in the queue: its normal part beyond
 /// `tol_normal` or its tangential part beyond `tol` (m/s); never for a queued one ([`QUEUED`]).
@@ -331,7 +335,7 @@ fn queue_drifting<const FRICTION: bool>(contacts: &[Contact], bodies: &Bodies, s
     for (i, c) in contacts.iter().enumerate().rev() {
         let (un, ut) = c.relative_velocity(bodies);
         let d = [un - solution[i][0], if FRICTION { ut - solution[i][1] } else { 0.0 }];
-        drift[i] = if c.impulse_n == 0.0 { [d[0], OPENED[1]] } else { d };
+        drift[i] = kept_drift(d, c.impulse_n);
         if out_of_tolerance(&drift[i], tol, tol_normal) {
             drift[i] = QUEUED;
             queue.push_back(i as u32);
