@@ -3,7 +3,7 @@
 //! factorised Jacobian across iterations and steps while it still contracts the residual.
 
 use crate::boundary::{BoundaryCondition, BoundaryError, Constraints};
-use crate::element::{ElementData, Physics};
+use crate::element::{Element, ElementData, Physics};
 use crate::mesh::Mesh;
 use crate::system::{dof, LinearError, System};
 use std::time::Instant;
@@ -234,7 +234,7 @@ impl Fluid {
         let physics = Physics { dt, ..self.physics };
         let n = self.mesh.nodes.len();
         let v_old: Vec<[f64; 2]> = (0..n).map(|m| self.velocity(m)).collect();
-        let data: Vec<ElementData> = self
+        let data: Vec<Element> = self
             .mesh
             .triangles
             .iter()
@@ -242,7 +242,7 @@ impl Fluid {
             .zip(&self.open_edges)
             .map(|((t, &(grad, area)), &(open_edges, backflow))| {
                 let at = |f: &dyn Fn(usize) -> f64| t.map(|i| f(i as usize));
-                ElementData {
+                let data = ElementData {
                     grad,
                     area,
                     phi: at(&|i| self.phi[i]),
@@ -252,7 +252,8 @@ impl Fluid {
                     friction: t.map(|i| self.friction[i as usize]),
                     open_edges,
                     backflow,
-                }
+                };
+                Element::new(&data, &physics)
             })
             .collect();
         let mut report = StepReport::default();

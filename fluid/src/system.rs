@@ -3,7 +3,7 @@
 //! AMD ordering, symbolic Cholesky structure and dense kernels) reusing its symbolic
 //! factorisation for as long as the pattern lives.
 
-use crate::element::{ElementData, Physics, D, DOFS};
+use crate::element::{Element, Physics, D, DOFS};
 use crate::mesh::Mesh;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::lu::partial_pivoting::factor::{lu_in_place, lu_in_place_scratch};
@@ -148,7 +148,7 @@ impl System {
     /// on the border between parts are evaluated by both), so each entry receives its element
     /// contributions in increasing element order, as in a serial loop: the result is the same,
     /// bit for bit, whatever the number of parts.
-    pub fn assemble(&mut self, mesh: &Mesh, data: &[ElementData], physics: &Physics, x: &[f64], fixed: &[bool], fixed_value: &[f64]) {
+    pub fn assemble(&mut self, mesh: &Mesh, data: &[Element], physics: &Physics, x: &[f64], fixed: &[bool], fixed_value: &[f64]) {
         let col_ptr = self.pattern.col_ptr();
         let (mut values, mut residual) = (&mut self.values[..], &mut self.residual[..]);
         let mut jobs = Vec::with_capacity(self.parts.len());
@@ -195,7 +195,7 @@ impl System {
     /// [`System::assemble`] gives at the same state (each row sums its elements in increasing
     /// order either way). In parallel over [`System::residual_parts`], like the Jacobian's
     /// assembly. The Jacobian in `values`, and its factors, stay as they were.
-    pub fn assemble_residual(&mut self, mesh: &Mesh, data: &[ElementData], physics: &Physics, x: &[f64], fixed: &[bool], fixed_value: &[f64]) {
+    pub fn assemble_residual(&mut self, mesh: &Mesh, data: &[Element], physics: &Physics, x: &[f64], fixed: &[bool], fixed_value: &[f64]) {
         let mut residual = &mut self.residual[..];
         let mut jobs = Vec::with_capacity(self.residual_parts.len());
         for part in &self.residual_parts {
@@ -786,6 +786,7 @@ impl BlockLu {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::element::ElementData;
     use crate::mesh::rectangle;
     use std::time::Instant;
 
@@ -796,14 +797,14 @@ mod tests {
         jacobian_in_parts(n, coupled, None, System::assemble)
     }
 
-    type Assembly = fn(&mut System, &Mesh, &[ElementData], &Physics, &[f64], &[bool], &[f64]);
+    type Assembly = fn(&mut System, &Mesh, &[Element], &Physics, &[f64], &[bool], &[f64]);
 
     /// [`jacobian`] assembled by `assemble` in `parts` parts (default: one per core).
     fn jacobian_in_parts(n: usize, coupled: bool, parts: Option<usize>, assemble: Assembly) -> System {
         let mesh = if coupled { rectangle([0.0, 0.0], 0.4, 0.15, n, 3 * n / 8) } else { rectangle([0.0, 0.0], 1.0, 1.0, n, n) };
         let physics = Physics { rho: if coupled { 1000.0 } else { 1.0 }, eta: 0.01, gravity: [0.0, -9.81], dt: 0.01, advection: true, solid_pressure: coupled };
         let column = |q: [f64; 2]| coupled && q[0] < 0.1 && q[1] < 0.1;
-        let data: Vec<ElementData> = (0..mesh.triangles.len())
+        let data: Vec<Element> = (0..mesh.triangles.len())
             .map(|e| {
                 let p = mesh.triangles[e].map(|i| mesh.nodes[i as usize]);
                 let area = mesh.area(e);
@@ -813,7 +814,7 @@ mod tests {
                 });
                 let phi = p.map(|q| if column(q) { 0.4 } else { 1.0 });
                 let friction = p.map(|q| if column(q) { 2e5 } else { 0.0 });
-                ElementData { grad, area, phi, phi_old: phi, v_old: p.map(|q| [q[1], -q[0]]), force: [[0.0; 2]; 3], friction, open_edges: [[0.0; 2]; 3], backflow: [0.0; 3] }
+                Element::new(&ElementData { grad, area, phi, phi_old: phi, v_old: p.map(|q| [q[1], -q[0]]), force: [[0.0; 2]; 3], friction, open_edges: [[0.0; 2]; 3], backflow: [0.0; 3] }, &physics)
             })
             .collect();
         let mut system = System::new(&mesh);
