@@ -29,7 +29,11 @@
 //! feature, `lz4-sys` likewise), so no system library is needed beyond the C compiler. zstd rather
 //! than lz4: it is the mcap writer's default and compresses better, and every MCAP reader reads it
 //! (Python `mcap` installs `zstandard`). It runs on the recording thread (`compression_threads(0)`):
-//! zstd's worker threads would compete with the solvers for the machine's cores. At level
+//! zstd's worker threads would compete with the solvers for the machine's cores. The messages of a
+//! step are copied as they are recorded and compressed together in [`Recorder::end_step`], which
+//! the coupler calls right after sending the next STEP, while the solvers compute: compressing
+//! the grains' final particles as they arrived put 0.4 ms per step (median, bench scene, traced
+//! publication to receipt) on the coupled step's critical path. At level
 //! [`ZSTD_LEVEL`] = 1, not the writer's default 3: on the coupled bench scene (200 steps, three
 //! processes, sampled with `perf record`) the coupler used 0.44 s of CPU against 0.81 s at 3,
 //! for a log of 29.4 MB against 28.1 MB (lz4: 32.6 MB, uncompressed 52.6 MB). On a machine of two
@@ -39,10 +43,11 @@
 //!
 //! Chunks are built in memory (`disable_seeking`) and written whole, so the file on disk is
 //! always a sequence of complete records, possibly followed by a partly written one.
-//! [`Recorder::end_step`] closes the step's chunk and flushes it to the operating system;
-//! [`Recorder::finish`], or dropping the recorder (the mcap writer finishes the file on drop,
-//! ignoring errors), writes the summary and footer, so a coupler that returns early on an error
-//! leaves a file any MCAP reader opens, with every step recorded before the fault. A killed process
+//! [`Recorder::end_step`] writes the step's messages into its chunk, closes it and flushes it to
+//! the operating system; [`Recorder::finish`], or dropping the recorder (which writes the pending
+//! messages; the mcap writer then finishes the file on drop, ignoring errors), writes the summary
+//! and footer, so a coupler that returns early on an error leaves a file any MCAP reader opens,
+//! with every step recorded before the fault. A killed process
 //! leaves the file without its footer: [`Log::open`] then reads the complete records and reports
 //! [`Log::truncated`].
 //!
@@ -434,15 +439,19 @@ impl RunMetadata {
     }
 }
 
-/// Writes the log of a run. Dropping it without [`Recorder::finish`] still finishes the file
-/// (mcap's writer does on drop, ignoring errors): an early error return leaves a valid file.
+/// Writes the log of a run. Dropping it without [`Recorder::finish`] still writes the messages
+/// recorded so far and finishes the file (mcap's writer does on drop, ignoring errors): an early
+/// error return leaves a valid file.
 pub struct Recorder {
-    writer: mcap::Writer<BufWriter<File>>,
+    /// `None` once finished.
+    writer: Option<mcap::Writer<BufWriter<File>>>,
     /// Channel id of each topic, indexed by `Topic as usize`.
     channels: [u16; 5],
     path: PathBuf,
-    /// The payload being written, kept to reuse its allocation.
-    payload: Vec<u8>,
+    /// The messages recorded since the last [`Recorder::end_step`], each with the end of its
+    /// payload in `payloads`: copied, not yet compressed (see the module's "Compression").
+    pending: Vec<(MessageHeader, usize)>,
+    payloads: Vec<u8>,
 }
 
 /// zstd level of the chunks (see the module's "Compression").
@@ -461,15 +470,17 @@ impl Recorder {
             channels[topic as usize] = add_channel(&mut writer, topic).map_err(write_error(path))?;
         }
         writer.flush().map_err(write_error(path))?;
-        Ok(Self { writer, channels, path: path.to_owned(), payload: Vec::new() })
+        Ok(Self { writer: Some(writer), channels, path: path.to_owned(), pending: Vec::new(), payloads: Vec::new() })
     }
 
     /// Stores an input file of the run (a packing, a mesh) as an attachment named `name` (the
     /// scene key that names it), so that the log alone can rerun the scene.
     pub fn attach(&mut self, name: &str, data: &[u8]) -> Result<(), RecordError> {
         let attachment = mcap::Attachment { log_time: 0, create_time: 0, name: name.to_owned(), media_type: "application/octet-stream".into(), data: data.into() };
-        self.writer.attach(&attachment).map_err(write_error(&self.path))?;
-        self.writer.flush().map_err(write_error(&self.path))
+        self.write_pending()?;
+        let writer = self.writer.as_mut().expect("finish consumes the recorder");
+        writer.attach(&attachment).map_err(write_error(&self.path))?;
+        writer.flush().map_err(write_error(&self.path))
     }
 
     pub fn record_command(&mut self, command: &Command, log_time: u64) -> Result<(), RecordError> {
@@ -495,14 +506,29 @@ impl Recorder {
     /// Closes the current chunk and flushes it: everything recorded so far is on disk (in the
     /// operating system's hands, not synced) as complete chunks.
     pub fn end_step(&mut self) -> Result<(), RecordError> {
-        self.writer.flush().map_err(write_error(&self.path))
+        self.write_pending()?;
+        self.writer.as_mut().expect("finish consumes the recorder").flush().map_err(write_error(&self.path))
     }
 
     /// Writes the summary and footer and syncs the file to disk.
     pub fn finish(mut self) -> Result<(), RecordError> {
-        self.writer.finish().map_err(write_error(&self.path))?;
-        let file = self.writer.into_inner().into_inner().map_err(|e| io_error(&self.path)(e.into_error()))?;
+        self.write_pending()?;
+        let mut writer = self.writer.take().expect("finish consumes the recorder");
+        writer.finish().map_err(write_error(&self.path))?;
+        let file = writer.into_inner().into_inner().map_err(|e| io_error(&self.path)(e.into_error()))?;
         file.sync_all().map_err(io_error(&self.path))
+    }
+
+    /// Compresses the pending messages into the current chunk, in the order they were recorded.
+    fn write_pending(&mut self) -> Result<(), RecordError> {
+        let writer = self.writer.as_mut().expect("finish consumes the recorder");
+        let mut start = 0;
+        for (message, end) in self.pending.drain(..) {
+            writer.write_to_known_channel(&message, &self.payloads[start..end]).map_err(write_error(&self.path))?;
+            start = end;
+        }
+        self.payloads.clear();
+        Ok(())
     }
 
     /// Refuses a slice whose length is not its header's count: the log could not be read back.
@@ -514,12 +540,23 @@ impl Recorder {
         self.write(header, bytes_of(items), log_time)
     }
 
+    /// Queues a message until [`Recorder::end_step`]: a copy of its bytes.
     fn write<H: Stamped>(&mut self, header: &H, items: &[u8], log_time: u64) -> Result<(), RecordError> {
-        self.payload.clear();
-        self.payload.extend_from_slice(bytes_of(std::slice::from_ref(header)));
-        self.payload.extend_from_slice(items);
+        self.payloads.extend_from_slice(bytes_of(std::slice::from_ref(header)));
+        self.payloads.extend_from_slice(items);
         let message = MessageHeader { channel_id: self.channels[H::TOPIC as usize], sequence: sequence(header.step()), log_time, publish_time: nanoseconds(header.time()) };
-        self.writer.write_to_known_channel(&message, &self.payload).map_err(write_error(&self.path))
+        self.pending.push((message, self.payloads.len()));
+        Ok(())
+    }
+}
+
+impl Drop for Recorder {
+    /// An unfinished recorder writes its pending messages (ignoring errors, as mcap's writer
+    /// does when it then finishes the file).
+    fn drop(&mut self) {
+        if self.writer.is_some() {
+            let _ = self.write_pending();
+        }
     }
 }
 
