@@ -226,13 +226,17 @@ pub struct NewtonSection {
 pub const DEFAULT_JACOBIAN_REUSE: f64 = 0.05;
 
 /// Default of `newton.tolerance`. Measured on the coupled bench's immersed column (1,872
-/// triangles, Δt = 1e-3 s, first 20 steps, each solve also carried on to 1e-8): the state at which
-/// 1e-6 stops differs from the one at 1e-8 by at most 2.2e-9 m/s in velocity (max |v| 1.4e-2 to
-/// 1.8e-2 m/s, a step's change up to 1.4e-3 m/s) and 5.5e-6 Pa in pressure (hydrostatic 1.8e3 Pa),
-/// i.e. a pressure gradient error of about 1e-3 Pa/m against ρg = 9.8e3 Pa/m; 1e-4 still stays
-/// within 2.5e-7 m/s and 2.4e-3 Pa. 1e-6 takes 3.65 Newton iterations per solve there against 4.78
-/// at 1e-8, and every test passes unchanged with it.
-pub const DEFAULT_NEWTON_TOLERANCE: f64 = 1e-6;
+/// triangles, Δt = 1e-3 s, first 20 steps, 39 solves, each carried on to 1e-8 and compared with
+/// the iterate where the looser tolerance stops): at 1e-5 within 8.3e-8 m/s in velocity and
+/// 5.6e-4 Pa in pressure (1e-6: 1.7e-8 m/s, 2.4e-5 Pa; 1e-4: 1.2e-6 m/s, 5.0e-3 Pa), with max |v|
+/// 2.9e-2 m/s and a step's change up to 2.8e-3 m/s. On the grains that is a relative error of
+/// about 1e-5 in drag (slip velocities ~1e-2 m/s) and in −V∇p (∇p error ~0.1 Pa/m against
+/// ρg = 9.8e3 Pa/m), a thousand times below the grains' own contact-solve tolerance (1 % of their
+/// rms velocity, `granular::dynamics::solver::RELATIVE_RESIDUAL`). The modified Newton iteration
+/// contracts ‖R‖ by about 500 per iteration there, and 1e-6 sat just below the second iterate:
+/// 3.06 Newton iterations per solve against 3.63 at 1e-6 (4.78 at 1e-8). Every test passes
+/// unchanged with it.
+pub const DEFAULT_NEWTON_TOLERANCE: f64 = 1e-5;
 
 impl Default for NewtonSection {
     fn default() -> Self {
