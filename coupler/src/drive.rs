@@ -201,6 +201,7 @@ impl Driver<'_> {
             };
             self.solvers.push(solver);
         }
+        crate::process::yield_cores();
         let timeout = Duration::from_secs_f64(self.scene.coupling.startup_timeout);
         let deadline = Instant::now() + timeout;
         let mut ready = vec![false; self.solvers.len()];

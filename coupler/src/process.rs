@@ -16,6 +16,27 @@ pub const SILENCE: Duration = Duration::from_millis(900);
 /// How long a child that looks dead may take to become reapable (see [`Solver::reap_within`]).
 const REAP_GRACE: Duration = Duration::from_millis(200);
 
+/// How much the coupler raises its own nice value once the solvers are running ([`yield_cores`]).
+pub const COUPLER_NICE: i32 = 10;
+
+/// Lowers the calling thread's priority by [`COUPLER_NICE`], for the rest of the process's life.
+///
+/// The coupler wakes for every message the solvers exchange, to record it, and compresses each
+/// step's log while they compute; at the solvers' priority its wake-ups preempt a computing
+/// solver on a machine with fewer cores than processes. At nice +10 it takes about a tenth of a
+/// contended core. Measured on the coupled bench scene, three runs of each in turn (solvers at
+/// nice 0, started by hand): median step 9.65, 9.76, 9.43 ms against 9.27, 9.42, 9.24 ms,
+/// transport 0.30-0.40 against 0.18-0.21 ms per step. Lowering one's own priority needs no
+/// privilege; a process launched afterwards (the dry comparison's granular solver, which then
+/// runs alone) inherits it.
+pub fn yield_cores() {
+    // SAFETY: nice(2) only changes the scheduling weight; its result (the new nice value, or −1
+    // with errno, which only raising a priority can set) is not needed.
+    unsafe {
+        libc::nice(COUPLER_NICE);
+    }
+}
+
 /// One solver of the run.
 pub struct Solver {
     pub role: Role,
