@@ -3,9 +3,12 @@
 //! `coupler::inprocess`), against the same scene run as three processes (`coupler run`), whose
 //! difference is the cost of co-simulation. That difference is split from the three-process
 //! run's critical path (its `summary.json`): the solvers' busy times above their in-process
-//! compute, and the transport between processes (wake-ups, reading messages). The two kinds of
-//! run alternate for [`ROUNDS`] rounds; the figures of each round and their medians go to a JSON
-//! report.
+//! compute, and the transport between processes (wake-ups, reading messages). Besides the mean
+//! step, each kind of run gives its median step (in one process from the stages' timers, in three
+//! from the STEP commands' send times in `exchange.mcap`): the first steps of the immersed run,
+//! where the dry-prepared bed first meets the fluid, take 50-130 ms each and weigh about 1 ms in
+//! the mean of 200 steps. The two kinds of run alternate for [`ROUNDS`] rounds; the figures of
+//! each round and their medians go to a JSON report.
 //!
 //!     cargo build --release --workspace --bins && cargo bench -p coupler --bench coupled
 //!     cargo bench -p coupler --bench coupled -- report.json      # another report path
@@ -18,6 +21,8 @@
 
 use coupler::inprocess::run_in_process;
 use coupler::scene::CoupledScene;
+use schemas::protocol::{COMMAND_FINISH, COMMAND_STEP};
+use schemas::record::{Log, Message};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -76,7 +81,16 @@ const ROUNDS: usize = 3;
 /// The in-process run: its per-step figures and the number of steps.
 fn in_process(scene: &CoupledScene, scratch: &Path) -> (serde_json::Value, u64) {
     let mut contacts = 0usize;
-    let (outcome, coupled) = run_in_process(scene, &scratch.join("inprocess"), |c| contacts += c.grains.world.contacts.len()).expect("in-process run");
+    // Each step's compute (ms): the growth of the stages' summed wall time over the step.
+    let (mut step_ms, mut before) = (Vec::new(), 0.0);
+    let (outcome, coupled) = run_in_process(scene, &scratch.join("inprocess"), |c| {
+        contacts += c.grains.world.contacts.len();
+        let s = c.stages;
+        let total = s.fluid + s.coupling + s.grains;
+        step_ms.push(1e3 * (total - before));
+        before = total;
+    })
+    .expect("in-process run");
     let g = coupled.grains.world.stats;
     let s = coupled.stages;
     let steps = outcome.steps as f64;
@@ -85,6 +99,7 @@ fn in_process(scene: &CoupledScene, scratch: &Path) -> (serde_json::Value, u64) 
         "disks": coupled.disks.len(),
         "triangles": fluid.fluid.mesh.triangles.len(),
         "total": 1e3 * (s.fluid + s.coupling + s.grains) / steps,
+        "median_step": median(&step_ms),
         "fluid": 1e3 * s.fluid / steps,
         "porosity_and_forces": 1e3 * s.coupling / steps,
         "grains": 1e3 * s.grains / steps,
@@ -107,8 +122,8 @@ fn in_process(scene: &CoupledScene, scratch: &Path) -> (serde_json::Value, u64) 
     (figures, outcome.steps)
 }
 
-/// The three-process run (`coupler run`): its summary.
-fn three_processes(text: &str, scratch: &Path) -> serde_json::Value {
+/// The three-process run (`coupler run`): its summary and its median step (ms).
+fn three_processes(text: &str, scratch: &Path) -> (serde_json::Value, f64) {
     let file = scratch.join("bench_coupled.toml");
     std::fs::create_dir_all(scratch).unwrap();
     std::fs::write(&file, text).unwrap();
@@ -117,7 +132,23 @@ fn three_processes(text: &str, scratch: &Path) -> serde_json::Value {
     let bin = workspace().join("target/release/coupler");
     let status = Command::new(&bin).args(["run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]).status().expect("run the coupler binary (build it with cargo build --release --workspace --bins)");
     assert!(status.success(), "the three-process run failed");
-    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    (summary, median(&step_intervals_ms(&out.join("exchange.mcap"))))
+}
+
+/// The length of each coupled step of a recorded run (ms): from the coupler's sending of its
+/// STEP to the next command (the next STEP or FINISH), as logged.
+fn step_intervals_ms(log: &Path) -> Vec<f64> {
+    let log = Log::open(log).expect("the run's log reads back");
+    let sent: Vec<u64> = log
+        .messages()
+        .map(|m| m.expect("a valid message"))
+        .filter_map(|m| match m.message {
+            Message::Command(c) if c.kind == COMMAND_STEP || c.kind == COMMAND_FINISH => Some(m.log_time),
+            _ => None,
+        })
+        .collect();
+    sent.windows(2).map(|w| 1e-6 * (w[1] - w[0]) as f64).collect()
 }
 
 fn median(v: &[f64]) -> f64 {
@@ -143,14 +174,16 @@ fn main() {
         let (inproc, steps) = in_process(&scene, &scratch);
         // The fluid process also computes the porosity and the forces.
         let inproc_fluid = inproc["fluid"].as_f64().unwrap() + inproc["porosity_and_forces"].as_f64().unwrap();
-        let summary = three_processes(&text, &scratch);
+        let (summary, three_median_ms) = three_processes(&text, &scratch);
         let three_ms = summary["wall_seconds"]["mean_step_ms"].as_f64().unwrap();
         let steps3 = summary["steps"].as_u64().unwrap() as f64;
         // Each solver's busy time (computing, writing its messages), the coupler's turnaround and
         // the rest, the hand-overs (coupler/src/summary.rs, CriticalPath).
         let path = summary["critical_path_ms_per_step"].clone();
         let in_ms = inproc["total"].as_f64().unwrap();
+        let in_median_ms = inproc["median_step"].as_f64().unwrap();
         eprintln!("  one process {in_ms:.2} ms per step, three {three_ms:.2} ms: overhead {:.1} %", 100.0 * (three_ms - in_ms) / in_ms);
+        eprintln!("  median step: one process {in_median_ms:.2} ms, three {three_median_ms:.2} ms: overhead {:.1} %", 100.0 * (three_median_ms - in_median_ms) / in_median_ms);
         per_round.push(json!({
             "steps": steps,
             "in_process_ms_per_step": inproc,
@@ -166,6 +199,8 @@ fn main() {
                 "grains": path["granular"].as_f64().unwrap_or(f64::NAN) - inproc["grains"].as_f64().unwrap(),
             },
             "co_simulation_overhead": (three_ms - in_ms) / in_ms,
+            "three_processes_median_step_ms": three_median_ms,
+            "median_step_overhead": (three_median_ms - in_median_ms) / in_median_ms,
             "overhead_ms_per_step": three_ms - in_ms,
             "transport_ms_per_step": path["transport"],
         }));
@@ -182,6 +217,9 @@ fn main() {
             "in_process_ms_per_step": median(&in_ms),
             "three_processes_ms_per_step": median(&three_ms),
             "co_simulation_overhead": median(&overheads),
+            "in_process_median_step_ms": median(&column(&|r| r["in_process_ms_per_step"]["median_step"].as_f64().unwrap())),
+            "three_processes_median_step_ms": median(&column(&|r| r["three_processes_median_step_ms"].as_f64().unwrap())),
+            "median_step_overhead": median(&column(&|r| r["median_step_overhead"].as_f64().unwrap())),
             "transport_ms_per_step": median(&column(&|r| r["transport_ms_per_step"].as_f64().unwrap_or(f64::NAN))),
             "fluid_ms_per_step": median(&column(&|r| r["in_process_ms_per_step"]["fluid"].as_f64().unwrap())),
             "grains_ms_per_step": median(&column(&|r| r["in_process_ms_per_step"]["grains"].as_f64().unwrap())),
