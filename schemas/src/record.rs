@@ -37,7 +37,10 @@
 //! [`ZSTD_LEVEL`] = 1, not the writer's default 3: on the coupled bench scene (200 steps, three
 //! processes, sampled with `perf record`) the coupler used 0.44 s of CPU against 0.81 s at 3,
 //! for a log of 29.4 MB against 28.1 MB (lz4: 32.6 MB, uncompressed 52.6 MB). On a machine of two
-//! cores, what the coupler spends is taken from the solvers of the run.
+//! cores, what the coupler spends is taken from the solvers of the run. With the compression
+//! deferred to `end_step` and the coupler at nice +10 (`coupler::process::yield_cores`), lz4
+//! still costs less CPU (the coupler's 0.29-0.33 s against 0.37-0.39 s per 200 steps, with no
+//! compression 0.21 s) but made no difference to the step time (four runs of each in turn).
 //!
 //! # A run that fails
 //!
@@ -47,9 +50,8 @@
 //! the operating system; [`Recorder::finish`], or dropping the recorder (which writes the pending
 //! messages; the mcap writer then finishes the file on drop, ignoring errors), writes the summary
 //! and footer, so a coupler that returns early on an error leaves a file any MCAP reader opens,
-//! with every step recorded before the fault. A killed process
-//! leaves the file without its footer: [`Log::open`] then reads the complete records and reports
-//! [`Log::truncated`].
+//! with every step recorded before the fault. A killed process leaves the file without its
+//! footer: [`Log::open`] then reads the complete records and reports [`Log::truncated`].
 //!
 //! # Reading a log
 //!
