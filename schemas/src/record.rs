@@ -486,23 +486,25 @@ impl Recorder {
     }
 
     pub fn record_command(&mut self, command: &Command, log_time: u64) -> Result<(), RecordError> {
-        self.write(command, &[], log_time)
+        self.enqueue(command, &[], log_time);
+        Ok(())
     }
 
     pub fn record_status(&mut self, status: &Status, log_time: u64) -> Result<(), RecordError> {
-        self.write(status, &[], log_time)
+        self.enqueue(status, &[], log_time);
+        Ok(())
     }
 
     pub fn record_particles(&mut self, header: &ParticlesHeader, disks: &[DiskState], log_time: u64) -> Result<(), RecordError> {
-        self.write_slice(header, disks, log_time)
+        self.enqueue_slice(header, disks, log_time)
     }
 
     pub fn record_forces(&mut self, header: &ForcesHeader, forces: &[DiskForce], log_time: u64) -> Result<(), RecordError> {
-        self.write_slice(header, forces, log_time)
+        self.enqueue_slice(header, forces, log_time)
     }
 
     pub fn record_porosity(&mut self, header: &PorosityHeader, porosity: &[f64], log_time: u64) -> Result<(), RecordError> {
-        self.write_slice(header, porosity, log_time)
+        self.enqueue_slice(header, porosity, log_time)
     }
 
     /// Closes the current chunk and flushes it: everything recorded so far is on disk (in the
@@ -534,21 +536,21 @@ impl Recorder {
     }
 
     /// Refuses a slice whose length is not its header's count: the log could not be read back.
-    fn write_slice<H: SliceHeader, T: Pod>(&mut self, header: &H, items: &[T], log_time: u64) -> Result<(), RecordError> {
+    fn enqueue_slice<H: SliceHeader, T: Pod>(&mut self, header: &H, items: &[T], log_time: u64) -> Result<(), RecordError> {
         let (expected, found) = (slice_size::<H, T>(header.count()), size_of::<H>() + size_of_val(items));
         if expected != found {
             return Err(RecordError::Size { file: self.path.clone(), topic: H::TOPIC, sequence: sequence(header.step()), expected, found });
         }
-        self.write(header, bytes_of(items), log_time)
+        self.enqueue(header, bytes_of(items), log_time);
+        Ok(())
     }
 
     /// Queues a message until [`Recorder::end_step`]: a copy of its bytes.
-    fn write<H: Stamped>(&mut self, header: &H, items: &[u8], log_time: u64) -> Result<(), RecordError> {
+    fn enqueue<H: Stamped>(&mut self, header: &H, items: &[u8], log_time: u64) {
         self.payloads.extend_from_slice(bytes_of(std::slice::from_ref(header)));
         self.payloads.extend_from_slice(items);
         let message = MessageHeader { channel_id: self.channels[H::TOPIC as usize], sequence: sequence(header.step()), log_time, publish_time: nanoseconds(header.time()) };
         self.pending.push((message, self.payloads.len()));
-        Ok(())
     }
 }
 
