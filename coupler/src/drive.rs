@@ -2,6 +2,7 @@
 //! lock-step loop until the grains rest or time runs out, record every message to MCAP, and
 //! shut down — on success with FINISH, on any failure with ABORT — leaving every file valid.
 
+use crate::placement::{Cores, Pinned, Placement};
 use crate::process::{bin_dir, Gone, Solver};
 use crate::scene::CoupledScene;
 use schemas::anticipate::{Plan, Waits};
@@ -21,6 +22,8 @@ pub struct DriveOptions {
     pub quiet: bool,
     /// Wait for solvers started by hand instead of launching them.
     pub by_hand: bool,
+    /// Where the launched solvers run (solvers started by hand stay where they were started).
+    pub placement: Placement,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -93,6 +96,8 @@ struct Driver<'a> {
     predicted_at: [Option<Instant>; 2],
     /// The step's two waits: 0 the final forces, 1 the final particles.
     waits: Waits,
+    /// The coupler's CPUs while it drives launched solvers placed on another one.
+    pinned: Option<Pinned>,
 }
 
 /// A unique run id: the services of two runs never collide.
@@ -120,9 +125,9 @@ pub fn drive(scene: &CoupledScene, options: &DriveOptions, run: &str) -> Result<
         let data = std::fs::read(&path).map_err(|source| CoupleError::Io { path: path.clone(), source })?;
         recorder.attach(key, &data)?;
     }
-    let mut driver = Driver { scene, link, recorder: Some(recorder), solvers: Vec::new(), queue: Vec::new(), step: 0, disk_count: 0, node_count: 0, handshake_done: false, predicted_at: [None; 2], waits: Waits::default() };
+    let mut driver = Driver { scene, link, recorder: Some(recorder), solvers: Vec::new(), queue: Vec::new(), step: 0, disk_count: 0, node_count: 0, handshake_done: false, predicted_at: [None; 2], waits: Waits::default(), pinned: None };
     let started = Instant::now();
-    let result = driver.launch(commands, options.by_hand).and_then(|()| driver.lead(options.quiet)).and_then(|outcome| driver.finish().map(|()| outcome));
+    let result = driver.launch(commands, options.by_hand, options.placement).and_then(|()| driver.lead(options.quiet)).and_then(|outcome| driver.finish().map(|()| outcome));
     let result = match result {
         Ok(mut outcome) => {
             outcome.run = run.to_string();
@@ -190,17 +195,19 @@ pub(crate) fn write_inputs(scene: &CoupledScene, out: &Path, run: &str) -> Resul
 impl Driver<'_> {
     /// Launches the solvers (or prints their command lines for a launch by hand) and performs
     /// the handshake: READY from each (protocol version, counts), then START.
-    fn launch(&mut self, commands: Vec<(Role, PathBuf, Vec<String>)>, by_hand: bool) -> Result<(), CoupleError> {
+    fn launch(&mut self, commands: Vec<(Role, PathBuf, Vec<String>)>, by_hand: bool, placement: Placement) -> Result<(), CoupleError> {
+        let cores = if by_hand || placement == Placement::Free { None } else { Cores::shared() };
         for (role, program, args) in commands {
             let solver = if by_hand {
                 let line = std::iter::once(program.display().to_string()).chain(args).collect::<Vec<_>>().join(" ");
                 eprintln!("waiting for the {} solver; start it with:\n  {line}", role.name());
                 Solver::by_hand(role)
             } else {
-                Solver::launch(role, &program, &args).map_err(|source| CoupleError::Launch { role: role.name(), program: program.clone(), source })?
+                Solver::launch(role, &program, &args, cores.as_ref().map(|c| c.solvers)).map_err(|source| CoupleError::Launch { role: role.name(), program: program.clone(), source })?
             };
             self.solvers.push(solver);
         }
+        self.pinned = cores.and_then(|c| Pinned::to(&c.coupler));
         crate::process::yield_cores();
         let timeout = Duration::from_secs_f64(self.scene.coupling.startup_timeout);
         let deadline = Instant::now() + timeout;

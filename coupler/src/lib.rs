@@ -4,6 +4,7 @@
 
 pub mod scene;
 pub mod drive;
+pub mod placement;
 pub mod process;
 pub mod progress;
 pub mod summary;

@@ -1,4 +1,4 @@
-//! `coupler run [SCENE] [--out DIR] [--quiet] [--wait-for-solvers] [--compare-dry]`: the user's
+//! `coupler run [SCENE] [--out DIR] [--quiet] [--wait-for-solvers] [--compare-dry] [--placement shared|free]`: the user's
 //! entry point. It launches the solvers a scene needs as child processes (a dry scene: the
 //! granular solver only), couples them over iceoryx2 and records every exchange to
 //! `DIR/exchange.mcap` (DESIGN.md §5, docs/protocol.md). Without SCENE it runs the built-in
@@ -11,6 +11,7 @@
 
 use clap::{Parser, Subcommand};
 use coupler::drive::{drive, run_id, CoupleError, DriveOptions, Outcome};
+use coupler::placement::Placement;
 use coupler::replay::{replay, ReplayOptions, ReplayReport};
 use coupler::scene::CoupledScene;
 use coupler::summary::{CoupledSummary, DryComparison};
@@ -45,6 +46,10 @@ enum Command {
         /// After an immersed run, run the same grains dry and compare R* (in the summary).
         #[arg(long)]
         compare_dry: bool,
+        /// Where the launched solvers run: `shared`, both on one CPU and the coupler on the
+        /// others (they take turns, docs/protocol.md §8); `free`, wherever the kernel puts them.
+        #[arg(long, value_enum, default_value_t = Placement::Shared)]
+        placement: Placement,
     },
     /// Re-run one solver alone, fed with the recorded messages of a log (the coupler's and the
     /// other solver's); with --check, compare each message it publishes with the recorded one,
@@ -71,8 +76,8 @@ enum ReplaySolver {
 }
 
 fn main() -> ExitCode {
-    let (scene, out, quiet, wait_for_solvers, compare_dry) = match Cli::parse().command {
-        Command::Run { scene, out, quiet, wait_for_solvers, compare_dry } => (scene, out, quiet, wait_for_solvers, compare_dry),
+    let (scene, out, quiet, wait_for_solvers, compare_dry, placement) = match Cli::parse().command {
+        Command::Run { scene, out, quiet, wait_for_solvers, compare_dry, placement } => (scene, out, quiet, wait_for_solvers, compare_dry, placement),
         Command::Replay { log, solver, check, out } => {
             let solver = match solver {
                 ReplaySolver::Granular => schemas::protocol::Role::Granular,
@@ -97,7 +102,7 @@ fn main() -> ExitCode {
         let kind = if scene.is_immersed() { "immersed: granular + fluid processes" } else { "dry: granular process" };
         eprintln!("running scene `{}` ({kind}) into {}", scene.name, out.display());
     }
-    let options = DriveOptions { out: out.clone(), quiet, by_hand: wait_for_solvers };
+    let options = DriveOptions { out: out.clone(), quiet, by_hand: wait_for_solvers, placement };
     match run(&scene, &options, compare_dry) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -6,6 +6,7 @@
 use schemas::protocol::Role;
 use schemas::session::alive;
 use std::path::{Path, PathBuf};
+use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
@@ -68,9 +69,20 @@ impl std::fmt::Display for Gone {
 }
 
 impl Solver {
-    /// Launches `program args…`, its output going to this process's.
-    pub fn launch(role: Role, program: &Path, args: &[String]) -> std::io::Result<Self> {
-        let child = Command::new(program).args(args).spawn()?;
+    /// Launches `program args…`, its output going to this process's; restricted to `cpu` from
+    /// its start when given ([`crate::placement`]), so that every thread it starts inherits it.
+    pub fn launch(role: Role, program: &Path, args: &[String], cpu: Option<usize>) -> std::io::Result<Self> {
+        let mut command = Command::new(program);
+        command.args(args);
+        if let Some(cpu) = cpu {
+            let set = crate::placement::cpu_set(&[cpu]);
+            // SAFETY: the closure runs between fork and exec and only makes one
+            // async-signal-safe system call, sched_setaffinity(2), on a set built before the fork.
+            unsafe {
+                command.pre_exec(move || crate::placement::pin(&set));
+            }
+        }
+        let child = command.spawn()?;
         Ok(Self { role, pid: Some(child.id()), child: Some(child), last_heard: Instant::now(), finished: false })
     }
 

@@ -376,7 +376,7 @@ pub fn replay(options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
     remove_stale_nodes();
     let link = Link::open(&run, Role::Coupler)?;
     let other = if scene.is_immersed() { Some(Link::open(&run, other_role(solver))?) } else { None };
-    let launched = Solver::launch(solver, &program, &args).map_err(|source| CoupleError::Launch { role: solver.name(), program: program.clone(), source })?;
+    let launched = Solver::launch(solver, &program, &args, None).map_err(|source| CoupleError::Launch { role: solver.name(), program: program.clone(), source })?;
     let stall = MIN_STALL.max(plan.longest_pause * 10);
     let mut replayer = Replayer {
         file: file.clone(),
