@@ -1,13 +1,17 @@
 //! Coupled-step benchmark (`harness = false`): the time of one coupled step split into fluid,
 //! porosity and forces, and grains, with the solvers linked in one process (same step order,
-//! `coupler::inprocess`), against the same scene run as three processes (`coupler run`), whose
-//! difference is the cost of co-simulation. That difference is split from the three-process
+//! `coupler::inprocess`), against the same scene run as three processes (`coupler run`, the
+//! solvers sharing one CPU), whose difference is the cost of co-simulation; each round then runs
+//! the three processes again placed by the kernel (`--placement free`), for what the placement
+//! saves. That difference is split from the three-process
 //! run's critical path (its `summary.json`): the solvers' busy times above their in-process
 //! compute, and the transport between processes (wake-ups, reading messages). Besides the mean
 //! step, each kind of run gives its median step (in one process from the stages' timers, in three
 //! from the STEP commands' send times in `exchange.mcap`): the first steps of the immersed run,
 //! where the dry-prepared bed first meets the fluid, take 50-130 ms each and weigh about 1 ms in
-//! the mean of 200 steps. The two kinds of run alternate for [`ROUNDS`] rounds; the figures of
+//! the mean of 200 steps (the final advance of step 0 and the prediction of step 1 each take
+//! ~0.5 M local solves, against ~10 k later: the contact network re-balances under the fluid's
+//! first pore-pressure response). The kinds of run alternate for [`ROUNDS`] rounds; the figures of
 //! each round and their medians go to a JSON report.
 //!
 //!     cargo build --release --workspace --bins && cargo bench -p coupler --bench coupled
@@ -122,15 +126,16 @@ fn in_process(scene: &CoupledScene, scratch: &Path) -> (serde_json::Value, u64) 
     (figures, outcome.steps)
 }
 
-/// The three-process run (`coupler run`): its summary and its median step (ms).
-fn three_processes(text: &str, scratch: &Path) -> (serde_json::Value, f64) {
+/// The three-process run (`coupler run --placement placement`): its summary and its median
+/// step (ms).
+fn three_processes(text: &str, scratch: &Path, placement: &str) -> (serde_json::Value, f64) {
     let file = scratch.join("bench_coupled.toml");
     std::fs::create_dir_all(scratch).unwrap();
     std::fs::write(&file, text).unwrap();
     let out = scratch.join("processes");
     let _ = std::fs::remove_dir_all(&out);
     let bin = workspace().join("target/release/coupler");
-    let status = Command::new(&bin).args(["run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]).status().expect("run the coupler binary (build it with cargo build --release --workspace --bins)");
+    let status = Command::new(&bin).args(["run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet", "--placement", placement]).status().expect("run the coupler binary (build it with cargo build --release --workspace --bins)");
     assert!(status.success(), "the three-process run failed");
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     (summary, median(&step_intervals_ms(&out.join("exchange.mcap"))))
@@ -170,11 +175,14 @@ fn main() {
 
     let mut per_round = Vec::new();
     for round in 1..=rounds {
-        eprintln!("round {round}/{rounds}: {STEPS} coupled steps in one process, then in three");
+        eprintln!("round {round}/{rounds}: {STEPS} coupled steps in one process, then in three (shared CPU, then free)");
         let (inproc, steps) = in_process(&scene, &scratch);
         // The fluid process also computes the porosity and the forces.
         let inproc_fluid = inproc["fluid"].as_f64().unwrap() + inproc["porosity_and_forces"].as_f64().unwrap();
-        let (summary, three_median_ms) = three_processes(&text, &scratch);
+        let (summary, three_median_ms) = three_processes(&text, &scratch, "shared");
+        // The same run with the solvers placed by the kernel: what the shared placement saves.
+        let (free, free_median_ms) = three_processes(&text, &scratch, "free");
+        let free_ms = free["wall_seconds"]["mean_step_ms"].as_f64().unwrap();
         let three_ms = summary["wall_seconds"]["mean_step_ms"].as_f64().unwrap();
         let steps3 = summary["steps"].as_u64().unwrap() as f64;
         // Each solver's busy time (computing, writing its messages), the coupler's turnaround and
@@ -184,6 +192,7 @@ fn main() {
         let in_median_ms = inproc["median_step"].as_f64().unwrap();
         eprintln!("  one process {in_ms:.2} ms per step, three {three_ms:.2} ms: overhead {:.1} %", 100.0 * (three_ms - in_ms) / in_ms);
         eprintln!("  median step: one process {in_median_ms:.2} ms, three {three_median_ms:.2} ms: overhead {:.1} %", 100.0 * (three_median_ms - in_median_ms) / in_median_ms);
+        eprintln!("  three processes placed by the kernel (--placement free): {free_ms:.2} ms per step, median step {free_median_ms:.2} ms: overhead {:.1} %", 100.0 * (free_ms - in_ms) / in_ms);
         per_round.push(json!({
             "steps": steps,
             "in_process_ms_per_step": inproc,
@@ -203,6 +212,12 @@ fn main() {
             "median_step_overhead": (three_median_ms - in_median_ms) / in_median_ms,
             "overhead_ms_per_step": three_ms - in_ms,
             "transport_ms_per_step": path["transport"],
+            "free_placement": {
+                "three_processes_ms_per_step": free_ms,
+                "three_processes_median_step_ms": free_median_ms,
+                "co_simulation_overhead": (free_ms - in_ms) / in_ms,
+                "transport_ms_per_step": free["critical_path_ms_per_step"]["transport"],
+            },
         }));
     }
     let column = |f: &dyn Fn(&serde_json::Value) -> f64| per_round.iter().map(f).collect::<Vec<f64>>();
@@ -223,6 +238,8 @@ fn main() {
             "transport_ms_per_step": median(&column(&|r| r["transport_ms_per_step"].as_f64().unwrap_or(f64::NAN))),
             "fluid_ms_per_step": median(&column(&|r| r["in_process_ms_per_step"]["fluid"].as_f64().unwrap())),
             "grains_ms_per_step": median(&column(&|r| r["in_process_ms_per_step"]["grains"].as_f64().unwrap())),
+            "free_placement_three_processes_ms_per_step": median(&column(&|r| r["free_placement"]["three_processes_ms_per_step"].as_f64().unwrap())),
+            "free_placement_co_simulation_overhead": median(&column(&|r| r["free_placement"]["co_simulation_overhead"].as_f64().unwrap())),
         },
         "per_round": per_round,
     });
