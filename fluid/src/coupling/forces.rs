@@ -80,7 +80,9 @@ pub struct ImplicitDrag {
 
 pub fn implicit_drag(disk: &DiskState, at: &FluidAt, law: &DragLaw, gravity: [f64; 2], dt: f64) -> ImplicitDrag {
     let slip = [disk.velocity[0] - at.velocity[0], disk.velocity[1] - at.velocity[1]];
-    let gamma = law.gamma(slip[0].hypot(slip[1]), at.porosity, 2.0 * disk.radius);
+    // |slip| as √(x² + y²): glibc's hypot, which also guards against overflow no slip comes near,
+    // took 1.9 % of the fluid process's time in the coupled bench.
+    let gamma = law.gamma((slip[0] * slip[0] + slip[1] * slip[1]).sqrt(), at.porosity, 2.0 * disk.radius);
     let m_inv = disk.inverse_mass;
     if m_inv == 0.0 {
         return ImplicitDrag { gamma_eff: gamma, target: disk.velocity };

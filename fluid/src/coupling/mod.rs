@@ -137,7 +137,8 @@ impl Coupling {
                 report.drag[c] += force.drag[c];
                 report.pressure[c] += force.pressure[c];
             }
-            let slip = (disk.velocity[0] - u_f[0]).hypot(disk.velocity[1] - u_f[1]);
+            let slip = [disk.velocity[0] - u_f[0], disk.velocity[1] - u_f[1]];
+            let slip = (slip[0] * slip[0] + slip[1] * slip[1]).sqrt();
             report.max_reynolds = report.max_reynolds.max(law.reynolds(slip, 2.0 * disk.radius));
             forces[p] = force;
         }
