@@ -70,6 +70,8 @@ pub struct Outcome {
     /// Wall seconds from the receipt of each step's final particles to the next STEP's
     /// publication (the coupler's share of the critical path).
     pub turnaround_seconds: f64,
+    /// The CPUs of the launched solvers and of the coupler (`None`: placed by the kernel).
+    pub placement: Option<Cores>,
 }
 
 /// A message of a solver that the loop waits for.
@@ -96,7 +98,8 @@ struct Driver<'a> {
     predicted_at: [Option<Instant>; 2],
     /// The step's two waits: 0 the final forces, 1 the final particles.
     waits: Waits,
-    /// The coupler's CPUs while it drives launched solvers placed on another one.
+    /// Where the launched solvers and the coupler run, and the coupler's pinning, undone on drop.
+    placement: Option<Cores>,
     pinned: Option<Pinned>,
 }
 
@@ -125,12 +128,13 @@ pub fn drive(scene: &CoupledScene, options: &DriveOptions, run: &str) -> Result<
         let data = std::fs::read(&path).map_err(|source| CoupleError::Io { path: path.clone(), source })?;
         recorder.attach(key, &data)?;
     }
-    let mut driver = Driver { scene, link, recorder: Some(recorder), solvers: Vec::new(), queue: Vec::new(), step: 0, disk_count: 0, node_count: 0, handshake_done: false, predicted_at: [None; 2], waits: Waits::default(), pinned: None };
+    let mut driver = Driver { scene, link, recorder: Some(recorder), solvers: Vec::new(), queue: Vec::new(), step: 0, disk_count: 0, node_count: 0, handshake_done: false, predicted_at: [None; 2], waits: Waits::default(), placement: None, pinned: None };
     let started = Instant::now();
     let result = driver.launch(commands, options.by_hand, options.placement).and_then(|()| driver.lead(options.quiet)).and_then(|outcome| driver.finish().map(|()| outcome));
     let result = match result {
         Ok(mut outcome) => {
             outcome.run = run.to_string();
+            outcome.placement = driver.placement.clone();
             outcome.wall_seconds = started.elapsed().as_secs_f64();
             Ok(outcome)
         }
@@ -207,7 +211,8 @@ impl Driver<'_> {
             };
             self.solvers.push(solver);
         }
-        self.pinned = cores.and_then(|c| Pinned::to(&c.coupler));
+        self.pinned = cores.as_ref().and_then(|c| Pinned::to(&c.coupler));
+        self.placement = cores.filter(|_| self.pinned.is_some());
         crate::process::yield_cores();
         let timeout = Duration::from_secs_f64(self.scene.coupling.startup_timeout);
         let deadline = Instant::now() + timeout;

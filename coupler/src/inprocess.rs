@@ -156,6 +156,7 @@ pub fn run_in_process(scene: &CoupledScene, out: &Path, mut on_step: impl FnMut(
         substeps: coupled.stages.substeps,
         unconverged_substeps: coupled.stages.unconverged_substeps,
         turnaround_seconds: 0.0,
+        placement: None,
     };
     Ok((outcome, coupled))
 }

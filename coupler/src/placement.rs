@@ -24,7 +24,7 @@ pub enum Placement {
 }
 
 /// The CPUs of a shared placement.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct Cores {
     pub solvers: usize,
     pub coupler: Vec<usize>,

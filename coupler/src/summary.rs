@@ -25,6 +25,10 @@ pub struct CoupledSummary {
     /// Where a coupled step's time goes, when the solvers report their session timing.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub critical_path_ms_per_step: Option<CriticalPath>,
+    /// The CPUs of the launched solvers and of the coupler (`coupler run --placement shared`);
+    /// absent when the kernel placed them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub placement: Option<crate::placement::Cores>,
     pub granular: Option<Value>,
     pub fluid: Option<Value>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -122,6 +126,7 @@ impl CoupledSummary {
                 mean_step_ms,
             },
             critical_path_ms_per_step,
+            placement: outcome.placement.clone(),
             granular,
             fluid,
             dry: None,

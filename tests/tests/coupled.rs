@@ -207,6 +207,68 @@ fn two_runs_at_once_do_not_interfere() {
     assert!(ra.iter().zip(&rb).all(|(x, y)| schemas::protocol::bytes_of(x) == schemas::protocol::bytes_of(y)));
 }
 
+/// The CPUs in `/proc/PID/status`'s `Cpus_allowed_list` ("0-2,5"); empty once the process is gone.
+fn allowed_cpus(pid: u32) -> Vec<usize> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    let Some(list) = status.lines().find_map(|l| l.strip_prefix("Cpus_allowed_list:")) else { return Vec::new() };
+    list.trim()
+        .split(',')
+        .flat_map(|range| {
+            let (lo, hi) = range.split_once('-').unwrap_or((range, range));
+            lo.parse::<usize>().unwrap()..=hi.parse::<usize>().unwrap()
+        })
+        .collect()
+}
+
+/// Runs the settling scene with `--placement placement` and returns the CPU sets of the coupler and
+/// of each solver seen while they ran (by command name), and the run's summary.
+fn placed_run(placement: &str) -> (Vec<usize>, std::collections::BTreeMap<String, Vec<usize>>, serde_json::Value) {
+    let dir = TempDir::new(&format!("coupled-placement-{placement}"));
+    let (scene, out) = (settling_scene(&dir, 0.3), dir.join("out"));
+    let mut coupler = Command::new(binary("coupler")).args([Path::new("run"), &scene, Path::new("--out"), &out, Path::new("--quiet"), Path::new("--placement"), Path::new(placement)]).stdout(Stdio::null()).spawn().unwrap();
+    let (mut own, mut solvers) = (Vec::new(), std::collections::BTreeMap::new());
+    let deadline = Instant::now() + RUN_TIME_LIMIT;
+    while coupler.try_wait().unwrap().is_none() {
+        assert!(Instant::now() < deadline, "the run did not end");
+        // The coupler pins itself just after launching the solvers, and unpins after they exit:
+        // its set is the one last seen while a solver ran.
+        let running = children(coupler.id());
+        let coupler_cpus = allowed_cpus(coupler.id());
+        for pid in &running {
+            let cpus = allowed_cpus(*pid);
+            if !cpus.is_empty() {
+                solvers.insert(command_name(*pid), cpus);
+                own = coupler_cpus.clone();
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(coupler.wait().unwrap().success());
+    assert_eq!(solvers.keys().collect::<Vec<_>>(), ["fluid", "granular"], "both solvers seen running");
+    (own, solvers, serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap())
+}
+
+#[test]
+fn the_launched_solvers_share_one_cpu_and_the_coupler_keeps_the_others() {
+    // docs/protocol.md §8: with two CPUs or more allowed, both solvers are restricted to the same
+    // one, the coupler to all the others, as summary.json reports; `free` restricts nobody.
+    let allowed = allowed_cpus(std::process::id());
+    let (coupler, solvers, summary) = placed_run("shared");
+    if allowed.len() < 2 {
+        assert!(summary.get("placement").is_none() && solvers.values().all(|c| *c == allowed), "{summary}");
+        return;
+    }
+    let placement = &summary["placement"];
+    let cpu = placement["solvers"].as_u64().unwrap_or_else(|| panic!("placement in {summary}")) as usize;
+    let others: Vec<usize> = allowed.iter().copied().filter(|&c| c != cpu).collect();
+    assert!(solvers.values().all(|c| *c == [cpu]), "solvers on {solvers:?}, summary {placement}");
+    assert_eq!(coupler, others);
+    assert_eq!(placement["coupler"], serde_json::json!(others));
+    let (coupler, solvers, summary) = placed_run("free");
+    assert!(summary.get("placement").is_none(), "{summary}");
+    assert!(coupler == allowed && solvers.values().all(|c| *c == allowed), "coupler {coupler:?}, solvers {solvers:?}");
+}
+
 #[test]
 fn a_dry_scene_starts_no_fluid_process() {
     let dir = TempDir::new("coupled-dry");
