@@ -258,15 +258,13 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
         c.add_impulse(bodies, dpn, dpt);
         let c = contacts[ci];
         let f = c.normal * dpn + perp(c.normal) * dpt;
+        // The relaxed contact's own rows leave its drift alone: NaN absorbs them (QUEUED).
+        let own = std::mem::replace(&mut drift[ci], QUEUED);
         for (body, side, spin) in [(c.a, 1.0, c.an * dpn + c.at * dpt), (c.b, -1.0, c.bn * dpn + c.bt * dpt)] {
             let k = body as usize;
             let (du, dw) = (f * (side * bodies.inv_mass[k]), side * bodies.inv_inertia[k] * spin);
             for row in adjacency.of(k) {
-                let o = row.contact as usize;
-                if o == ci {
-                    continue;
-                }
-                let d = &mut drift[o];
+                let d = &mut drift[row.contact as usize];
                 d[0] += du.dot(&row.n) + dw * row.cn;
                 if FRICTION {
                     d[1] += du.dot(&perp(row.n)) + dw * row.ct;
@@ -277,6 +275,7 @@ fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodi
                 }
             }
         }
+        drift[ci] = own;
     }
     SolveReport { local_solves: work, converged: true }
 }
