@@ -9,6 +9,11 @@ use crate::mesh::Mesh;
 /// (points on shared edges, round-off), as in [`Mesh::locate`].
 const INSIDE_TOLERANCE: f64 = 1e-12;
 
+/// How far inside its hint a point must be for [`Locator::locate_near`] to keep it: 10⁻⁶ of the
+/// triangle's heights from every edge, where a neighbour would accept it only if it were 10⁶
+/// times larger (its tolerance is [`INSIDE_TOLERANCE`] of its own heights).
+const HINT_MARGIN: f64 = 1e-6;
+
 /// The triangle containing a point and the point's barycentric coordinates (the values of the
 /// three P1 shape functions there).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -88,6 +93,20 @@ impl Locator {
             let barycentric = barycentric(self.corners[t as usize], x);
             barycentric.iter().all(|&l| l >= -INSIDE_TOLERANCE).then_some(Location { triangle: t as usize, barycentric })
         })
+    }
+
+    /// [`Locator::locate`], first trying triangle `hint` (where the point was last found): a
+    /// point inside it with every barycentric coordinate above [`HINT_MARGIN`] lies in no other
+    /// triangle of a conforming mesh, not even within [`INSIDE_TOLERANCE`], so the answer is the
+    /// same, bit for bit.
+    pub fn locate_near(&self, x: [f64; 2], hint: Option<usize>) -> Option<Location> {
+        if let Some(t) = hint.filter(|&t| t < self.corners.len()) {
+            let barycentric = barycentric(self.corners[t], x);
+            if barycentric.iter().all(|&l| l > HINT_MARGIN) {
+                return Some(Location { triangle: t, barycentric });
+            }
+        }
+        self.locate(x)
     }
 
     /// Appends to `out`, sorted and without repeats, the triangles whose bounding boxes may
@@ -190,6 +209,29 @@ mod tests {
         }
         assert!(outside > 0, "the sample covers points outside the mesh");
         assert!(locator.locate([f64::NAN, 1.0]).is_none());
+    }
+
+    #[test]
+    fn a_hint_never_changes_the_answer() {
+        // Every point of the grid, nodes and edge midpoints, located from every hint of a
+        // sample (the right triangle, its neighbours, far ones, none, one out of range): the
+        // same triangle and barycentric coordinates, bit for bit, as without a hint.
+        let mesh = jittered_mesh();
+        let locator = Locator::new(&mesh);
+        let mut points: Vec<[f64; 2]> = (0..=60).flat_map(|i| (0..=45).map(move |j| [-1.1 + 3.2 * i as f64 / 60.0, 0.4 + 2.2 * j as f64 / 45.0])).collect();
+        points.extend(mesh.nodes.iter().copied());
+        points.extend(mesh.triangles.iter().map(|t| [0.5 * (mesh.nodes[t[0] as usize][0] + mesh.nodes[t[2] as usize][0]), 0.5 * (mesh.nodes[t[0] as usize][1] + mesh.nodes[t[2] as usize][1])]));
+        let n = mesh.triangles.len();
+        let mut kept = 0;
+        for x in points {
+            let plain = locator.locate(x);
+            let right = plain.map(|l| l.triangle);
+            for hint in [right, right.map(|t| (t + 1) % n), right.map(|t| (t + n - 1) % n), Some(0), Some(n / 2), None, Some(n + 3)] {
+                assert_eq!(locator.locate_near(x, hint), plain, "at {x:?} from {hint:?}");
+            }
+            kept += usize::from(right.is_some_and(|t| barycentric(locator.corners(t), x).iter().all(|&l| l > HINT_MARGIN)));
+        }
+        assert!(kept > 1000, "most grid points are kept by their right hint ({kept})");
     }
 
     #[test]

@@ -157,9 +157,11 @@ impl Coupling {
             return Ok(());
         }
         self.spread_geometry.clear();
+        // Each disk is first looked for in the triangle it was in at the last spread.
+        let hints: Vec<Option<usize>> = (0..disks.len()).map(|p| self.locations.get(p).map(|l| l.triangle)).collect();
         self.locations.clear();
         for (p, disk) in disks.iter().enumerate() {
-            let location = self.locator.locate(disk.position).ok_or(CouplingError::Outside { disk: p, position: disk.position });
+            let location = self.locator.locate_near(disk.position, hints[p]).ok_or(CouplingError::Outside { disk: p, position: disk.position });
             match location {
                 Ok(location) => self.locations.push(location),
                 Err(e) => {
