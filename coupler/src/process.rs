@@ -28,8 +28,8 @@ pub const COUPLER_NICE: i32 = 10;
 /// contended core. Measured on the coupled bench scene, three runs of each in turn (solvers at
 /// nice 0, started by hand): median step 9.65, 9.76, 9.43 ms against 9.27, 9.42, 9.24 ms,
 /// transport 0.30-0.40 against 0.18-0.21 ms per step. Lowering one's own priority needs no
-/// privilege; a process launched afterwards (the dry comparison's granular solver, which then
-/// runs alone) inherits it.
+/// privilege, and raising it again would, so it stays: the dry comparison, which the coupler runs
+/// in its own process after the run, alone, runs at nice +10 too.
 pub fn yield_cores() {
     // SAFETY: nice(2) only changes the scheduling weight; its result (the new nice value, or −1
     // with errno, which only raising a priority can set) is not needed.
