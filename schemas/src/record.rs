@@ -24,23 +24,18 @@
 //!
 //! # Compression
 //!
-//! Chunks are zstd-compressed. mcap 0.26 enables its `zstd` and `lz4` features by default, and
-//! both build their bundled C sources with the `cc` crate (`zstd-sys` without its `pkg-config`
-//! feature, `lz4-sys` likewise), so no system library is needed beyond the C compiler. zstd rather
-//! than lz4: it is the mcap writer's default and compresses better, and every MCAP reader reads it
-//! (Python `mcap` installs `zstandard`). It runs on the recording thread (`compression_threads(0)`):
-//! zstd's worker threads would compete with the solvers for the machine's cores. The messages of a
-//! step are copied as they are recorded and compressed together in [`Recorder::end_step`], which
-//! the coupler calls right after sending the next STEP, while the solvers compute: compressing
-//! the grains' final particles as they arrived put 0.4 ms per step (median, bench scene, traced
-//! publication to receipt) on the coupled step's critical path. At level
-//! [`ZSTD_LEVEL`] = 1, not the writer's default 3: on the coupled bench scene (200 steps, three
-//! processes, sampled with `perf record`) the coupler used 0.44 s of CPU against 0.81 s at 3,
-//! for a log of 29.4 MB against 28.1 MB (lz4: 32.6 MB, uncompressed 52.6 MB). On a machine of two
-//! cores, what the coupler spends is taken from the solvers of the run. With the compression
-//! deferred to `end_step` and the coupler at nice +10 (`coupler::process::yield_cores`), lz4
-//! still costs less CPU (the coupler's 0.29-0.33 s against 0.37-0.39 s per 200 steps, with no
-//! compression 0.21 s) but made no difference to the step time (four runs of each in turn).
+//! Chunks are zstd-compressed: the mcap writer's default, better than lz4, and read by every MCAP
+//! reader (Python `mcap` installs `zstandard`). mcap 0.26 builds its bundled zstd and lz4 C sources
+//! with the `cc` crate, so no system library is needed beyond the C compiler.
+//!
+//! The rule: compression must stay off the coupled step's critical path and take as little CPU
+//! as it can, since on a small machine what the coupler spends is taken from the solvers. So it
+//! runs on the recording thread (`compression_threads(0)`: zstd's workers would compete with the
+//! solvers for the cores), a step's messages are only copied as they arrive and are compressed
+//! together in [`Recorder::end_step`], which the coupler calls right after sending the next STEP
+//! (while the solvers compute), and the level is [`ZSTD_LEVEL`] = 1, not the writer's default 3
+//! (about half the CPU for a log a few percent larger). The measurements are in
+//! `docs/performance.md` ("The MCAP log's compression").
 //!
 //! # A run that fails
 //!
