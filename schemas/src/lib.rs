@@ -4,8 +4,12 @@
 //! crate of the workspace, so that an external solver needs nothing else.
 
 pub mod anticipate;
+pub mod diff;
 pub mod files;
+pub mod participant;
 pub mod protocol;
 pub mod record;
+pub mod serve;
 pub mod session;
+pub mod timing;
 pub mod transport;
