@@ -98,9 +98,9 @@ fn in_process(scene: &CoupledScene, scratch: &Path) -> (serde_json::Value, u64) 
     let g = coupled.grains.world.stats;
     let s = coupled.stages;
     let steps = outcome.steps as f64;
-    let fluid = coupled.fluid.as_ref().expect("immersed");
+    let fluid = &coupled.fluid.as_ref().expect("immersed").core;
     let figures = json!({
-        "disks": coupled.disks.len(),
+        "disks": coupled.disks().len(),
         "triangles": fluid.fluid.mesh.triangles.len(),
         "total": 1e3 * (s.fluid + s.coupling + s.grains) / steps,
         "median_step": median(&step_ms),

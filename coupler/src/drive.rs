@@ -3,18 +3,16 @@
 //! shut down — on success with FINISH, on any failure with ABORT — leaving every file valid.
 
 use crate::placement::{Cores, Pinned, Placement};
-use crate::process::{bin_dir, Gone, Solver};
+use crate::process::{bin_dir, first_gone, when_gone, Gone, Solver, ABORT_GRACE, FINISH_GRACE, WATCH};
 use crate::scene::CoupledScene;
 use schemas::anticipate::{Plan, Waits};
+use schemas::participant::{Phase, Slot};
 use schemas::protocol::*;
 use schemas::record::{RecordError, Recorder, RunMetadata};
-use schemas::transport::{remove_stale_nodes, remove_stale_nodes_of_run, Link, TransportError, HEARTBEAT_EVENT};
+use schemas::transport::{remove_stale_nodes, remove_stale_nodes_of_run, Link, TransportError};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-/// How long a solver may take to write its last files after FINISH or ABORT before it is killed.
-const FINISH_GRACE: Duration = Duration::from_secs(30);
-const ABORT_GRACE: Duration = Duration::from_millis(500);
 
 #[derive(Clone, Debug)]
 pub struct DriveOptions {
@@ -36,8 +34,8 @@ pub enum CoupleError {
     Transport(#[from] TransportError),
     #[error("cannot launch the {role} solver `{program}`: {source} (build the solvers with `cargo build --release --workspace`, or set GRAINFLOW_BIN_DIR)", program = .program.display())]
     Launch { role: &'static str, program: PathBuf, source: std::io::Error },
-    #[error("the {role} solver (pid {pid}) {why} at step {step}")]
-    Gone { role: &'static str, pid: String, why: Gone, step: u64 },
+    #[error("the {role} solver (pid {pid}) {why} {when}")]
+    Gone { role: &'static str, pid: String, why: Gone, when: String },
     #[error("the {role} solver failed at step {step}: {message}")]
     Failed { role: &'static str, step: u64, message: String },
     #[error("the {role} solver broke the protocol at step {step}: {message}")]
@@ -48,6 +46,13 @@ pub enum CoupleError {
     Finish { role: &'static str, timeout: Duration },
     #[error("interrupted by a signal at step {step}")]
     Interrupted { step: u64 },
+}
+
+impl CoupleError {
+    pub(crate) fn gone(solver: &Solver, why: Gone, handshake_done: bool, step: u64) -> Self {
+        let when = when_gone(&why, handshake_done, step);
+        CoupleError::Gone { role: solver.role.name(), pid: solver.pid.map_or("?".into(), |p| p.to_string()), why, when }
+    }
 }
 
 /// What the coupler saw of a run.
@@ -81,8 +86,6 @@ enum Incoming {
     Forces(ForcesHeader),
 }
 
-/// Longest sleep on the listener between two checks of the solvers (the replay's too).
-pub(crate) const WATCH: Duration = Duration::from_millis(100);
 
 struct Driver<'a> {
     scene: &'a CoupledScene,
@@ -282,11 +285,19 @@ impl Driver<'_> {
             std::thread::yield_now();
             self.record(Recorder::end_step)?;
             self.record(|r| r.record_command(&command, sent_ns))?;
-            if self.scene.is_immersed() {
-                self.final_forces()?;
+            // Each solver's final message of the step, in the order of its phases; the
+            // predictions are timed as they are pumped.
+            let mut forces_at = sent;
+            for phase in Phase::of_step(command.flags) {
+                match phase.outputs(self.step, command.flags).last() {
+                    Some(Slot::Forces { phase: PHASE_FINAL, .. }) => {
+                        self.final_forces()?;
+                        forces_at = Instant::now();
+                    }
+                    Some(Slot::Particles { step, phase: PHASE_FINAL }) => state = self.particles(step)?,
+                    _ => {}
+                }
             }
-            let forces_at = Instant::now();
-            state = self.particles(self.step + 1)?;
             // Messages drained together share a receipt time, in any order: the prediction
             // starts no earlier than f₀'s receipt.
             let fluid = match std::mem::take(&mut self.predicted_at) {
@@ -369,12 +380,7 @@ impl Driver<'_> {
             match position.map_or(Plan::Sleep(WATCH), |p| self.waits.plan(p, origin, WATCH)) {
                 Plan::Spin => std::thread::yield_now(),
                 Plan::Sleep(timeout) => {
-                    let woken = self.link.wait(timeout).map_err(|_| CoupleError::Interrupted { step: self.step })?;
-                    for id in woken {
-                        if let Some(role) = id.checked_sub(HEARTBEAT_EVENT).and_then(|r| Role::from_u32(r as u32)) {
-                            self.heard(role);
-                        }
-                    }
+                    crate::process::sleep(&self.link, &mut self.solvers, timeout).map_err(|_| CoupleError::Interrupted { step: self.step })?;
                     self.watch()?;
                 }
             }
@@ -389,21 +395,16 @@ impl Driver<'_> {
 
     /// A solver that died, vanished or fell silent ends the run.
     fn watch(&mut self) -> Result<(), CoupleError> {
-        let silence = self.handshake_done;
-        if !self.solvers.iter_mut().any(|s| !s.finished && s.check(silence).is_some()) {
+        if first_gone(&mut self.solvers, self.handshake_done).is_none() {
             return Ok(());
         }
         // A solver that just exited may have sent its DONE or FAILED last: that message, not
         // the exit, says how it ended.
         self.pump()?;
-        let step = self.step;
-        for s in self.solvers.iter_mut().filter(|s| !s.finished) {
-            if let Some(why) = s.check(silence) {
-                let pid = s.pid.map_or("?".into(), |p| p.to_string());
-                return Err(CoupleError::Gone { role: s.role.name(), pid, why, step });
-            }
+        match first_gone(&mut self.solvers, self.handshake_done) {
+            Some((k, why)) => Err(CoupleError::gone(&self.solvers[k], why, self.handshake_done, self.step)),
+            None => Ok(()),
         }
-        Ok(())
     }
 
     /// Records everything that has arrived, checks it, and queues what the loop waits for.

@@ -5,11 +5,10 @@
 
 use crate::drive::Outcome;
 use crate::scene::CoupledScene;
-use fluid::coupling::step::CoupledFluid;
-use fluid::coupling::Coupling;
-use granular::coupling::disk_states;
-use granular::run::Participant;
-use schemas::protocol::{DiskForce, DiskState};
+use fluid::participant::FluidParticipant;
+use granular::participant::GranularParticipant;
+use schemas::participant::{Input, Outbox, Participant, Phase};
+use schemas::protocol::{Command, DiskForce, DiskState, Role, COMMAND_START, COMMAND_STEP, FLAG_FLUID, FLAG_PREDICTOR_CORRECTOR};
 use std::path::Path;
 use std::time::Instant;
 
@@ -51,15 +50,16 @@ impl Stages {
     }
 }
 
-/// The two solvers of a scene, side by side.
+/// The two solvers of a scene, side by side, each with the outbox of its last phase.
 pub struct Coupled {
-    pub grains: Participant,
-    pub fluid: Option<CoupledFluid>,
-    pub disks: Vec<DiskState>,
-    pub forces: Vec<DiskForce>,
+    pub grains: GranularParticipant,
+    pub fluid: Option<FluidParticipant>,
+    grains_out: Outbox,
+    fluid_out: Outbox,
     pub stages: Stages,
     pub steps: u64,
-    volume_scale: f64,
+    flags: u32,
+    alpha: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -67,61 +67,93 @@ pub enum InProcessError {
     #[error(transparent)]
     Granular(#[from] granular::run::RunError),
     #[error(transparent)]
-    FluidScene(#[from] fluid::scene::SceneError),
-    #[error("step {step}: {source}")]
-    Coupling { step: u64, source: fluid::coupling::CouplingError },
+    Fluid(#[from] fluid::participant::FluidError),
 }
 
 impl Coupled {
-    /// Prepares the grains (files into `out`, VTK into `out/vtk`) and, for an immersed scene,
-    /// the fluid with the porosity of the initial grains.
+    /// Prepares the grains (files into `out/granular`, VTK into `out/vtk`) and, for an immersed
+    /// scene, the fluid (`out/fluid`), then runs the start phases: the fluid takes the porosity
+    /// of the initial grains.
     pub fn initialize(scene: &CoupledScene, out: &Path) -> Result<Self, InProcessError> {
-        let grains = Participant::initialize_coupled(&scene.grains, &out.join("granular"), out)?;
-        let volume_scale = scene.coupling.volume_scale;
-        let disks = disk_states(&grains.world, volume_scale);
-        let fluid = match &scene.flow {
-            Some(flow) => {
-                let solver = flow.build()?;
-                let coupling = Coupling::new(&solver.mesh, scene.coupling.settings);
-                let mut fluid = CoupledFluid::new(solver, coupling);
-                fluid.initialize(&disks).map_err(|source| InProcessError::Coupling { step: 0, source })?;
-                Some(fluid)
+        let c = &scene.coupling;
+        let grains = GranularParticipant::initialize_coupled(&scene.grains, &out.join("granular"), out, c.volume_scale)?;
+        let fluid = scene.flow.as_ref().map(|flow| FluidParticipant::new(flow, c.settings, &out.join("fluid"), out)).transpose()?;
+        let mut flags = 0;
+        if fluid.is_some() {
+            flags |= FLAG_FLUID;
+            if c.predictor_corrector {
+                flags |= FLAG_PREDICTOR_CORRECTOR;
             }
-            None => None,
-        };
-        Ok(Self { grains, fluid, disks, forces: Vec::new(), stages: Stages::default(), steps: 0, volume_scale })
+        }
+        let mut coupled = Self { grains, fluid, grains_out: Outbox::default(), fluid_out: Outbox::default(), stages: Stages::default(), steps: 0, flags, alpha: c.alpha };
+        let start = Command { kind: COMMAND_START, flags, alpha: c.alpha, ..Command::default() };
+        for phase in Phase::START {
+            coupled.phase(phase, &start)?;
+        }
+        Ok(coupled)
     }
 
-    /// One coupled step of `dt`: fluid step and forces f₀; with the predictor–corrector, the
-    /// grains' prediction and the fluid's correction; then the grains with the final forces.
-    pub fn step(&mut self, dt: f64, predictor_corrector: bool, alpha: f64) -> Result<(), InProcessError> {
-        let step = self.steps;
-        let coupling = |source| InProcessError::Coupling { step, source };
-        let mut forces = None;
-        if let Some(fluid) = self.fluid.as_mut() {
-            let started = Instant::now();
-            let f = fluid.step(&self.disks, dt, predictor_corrector, &mut self.forces).map_err(coupling)?;
-            self.stages.add_fluid(&f, started.elapsed().as_secs_f64());
-            if predictor_corrector {
-                let started = Instant::now();
-                let predicted = self.grains.predict(&self.forces, dt, self.volume_scale)?;
-                let seconds = started.elapsed().as_secs_f64();
-                self.stages.grains += seconds;
-                self.stages.prediction += seconds;
-                let started = Instant::now();
-                let f = fluid.correct(&predicted, dt, alpha, &mut self.forces).map_err(coupling)?;
-                self.stages.add_fluid(&f, started.elapsed().as_secs_f64());
-            }
-            forces = Some(self.forces.as_slice());
+    /// One coupled step of `dt`: the phases of [`Phase::of_step`], each fed with the outbox of
+    /// the phase before it.
+    pub fn step(&mut self, dt: f64) -> Result<(), InProcessError> {
+        let command = Command { kind: COMMAND_STEP, step: self.steps, time: self.grains.world.time, dt, flags: self.flags, alpha: self.alpha, ..Command::default() };
+        for phase in Phase::of_step(self.flags) {
+            self.phase(phase, &command)?;
         }
-        let started = Instant::now();
-        let figures = self.grains.advance_coupled(forces, dt)?;
-        self.disks = disk_states(&self.grains.world, self.volume_scale);
-        self.stages.grains += started.elapsed().as_secs_f64();
-        self.stages.substeps += u64::from(figures.substeps);
-        self.stages.unconverged_substeps += u64::from(figures.unconverged);
         self.steps += 1;
         Ok(())
+    }
+
+    /// Runs `phase` on its solver (a fluid phase of a dry scene does nothing) and times it.
+    fn phase(&mut self, phase: Phase, command: &Command) -> Result<(), InProcessError> {
+        let started = Instant::now();
+        match phase.role() {
+            Role::Fluid => {
+                let Some(fluid) = self.fluid.as_mut() else { return Ok(()) };
+                let input = match &self.grains_out.particles {
+                    Some(h) if phase.input(command.step, command.flags).is_some() => Input::Particles(h, &self.grains_out.disks),
+                    _ => Input::None,
+                };
+                self.fluid_out.clear();
+                fluid.advance(phase, command, input, &mut self.fluid_out)?;
+                if phase != Phase::FluidStart {
+                    self.stages.add_fluid(&fluid.last, started.elapsed().as_secs_f64());
+                }
+            }
+            _ => {
+                let input = match &self.fluid_out.forces {
+                    Some(h) if phase.input(command.step, command.flags).is_some() => Input::Forces(h, &self.fluid_out.disk_forces),
+                    _ => Input::None,
+                };
+                self.grains_out.clear();
+                self.grains.advance(phase, command, input, &mut self.grains_out)?;
+                let seconds = started.elapsed().as_secs_f64();
+                match phase {
+                    Phase::Predict => {
+                        self.stages.grains += seconds;
+                        self.stages.prediction += seconds;
+                    }
+                    Phase::Advance => {
+                        self.stages.grains += seconds;
+                        let h = self.grains_out.particles.expect("the advance publishes particles");
+                        self.stages.substeps += u64::from(h.substeps);
+                        self.stages.unconverged_substeps += u64::from(h.unconverged);
+                    }
+                    _ => {}
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The disks after the last step (or at the start).
+    pub fn disks(&self) -> &[DiskState] {
+        &self.grains_out.disks
+    }
+
+    /// The final forces of the last step on the disks (empty for a dry scene).
+    pub fn forces(&self) -> &[DiskForce] {
+        &self.fluid_out.disk_forces
     }
 }
 
@@ -133,17 +165,19 @@ pub fn run_in_process(scene: &CoupledScene, out: &Path, mut on_step: impl FnMut(
     let mut coupled = Coupled::initialize(scene, out)?;
     let (g, c) = (&scene.grains.scene.time, &scene.coupling);
     let criterion = g.rest_criterion();
-    let pc = c.predictor_corrector;
     let rest = loop {
         let w = &coupled.grains.world;
         if let Some(rest) = criterion.stop(w.time, w.specific_kinetic_energy()) {
             break rest;
         }
-        coupled.step(c.dt, pc, c.alpha)?;
+        coupled.step(c.dt)?;
         on_step(&coupled);
     };
     let status = if rest { "rest" } else { "max_time" };
-    coupled.grains.finalize(status.to_string())?;
+    coupled.grains.finalize(status, None)?;
+    if let Some(fluid) = coupled.fluid.as_mut() {
+        fluid.finalize(status, None)?;
+    }
     let s = &coupled.stages;
     let outcome = Outcome {
         run: "in-process".into(),

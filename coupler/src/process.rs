@@ -5,6 +5,7 @@
 
 use schemas::protocol::Role;
 use schemas::session::alive;
+use schemas::transport::{Interrupted, Link, HEARTBEAT_EVENT};
 use std::path::{Path, PathBuf};
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, ExitStatus};
@@ -13,6 +14,13 @@ use std::time::{Duration, Instant};
 /// A solver that has sent nothing (not even a heartbeat, every 200 ms) for this long is taken
 /// as hung.
 pub const SILENCE: Duration = Duration::from_millis(900);
+
+/// How long a solver may take to write its last files after FINISH before it is killed.
+pub const FINISH_GRACE: Duration = Duration::from_secs(30);
+/// How long it may take to exit after an ABORT.
+pub const ABORT_GRACE: Duration = Duration::from_millis(500);
+/// Longest sleep on the listener between two checks of the solvers.
+pub const WATCH: Duration = Duration::from_millis(100);
 
 /// How long a child that looks dead may take to become reapable (see [`Solver::reap_within`]).
 const REAP_GRACE: Duration = Duration::from_millis(200);
@@ -23,13 +31,10 @@ pub const COUPLER_NICE: i32 = 10;
 /// Lowers the calling thread's priority by [`COUPLER_NICE`], for the rest of the process's life.
 ///
 /// The coupler wakes for every message the solvers exchange, to record it, and compresses each
-/// step's log while they compute; at the solvers' priority its wake-ups preempt a computing
-/// solver on a machine with fewer cores than processes. At nice +10 it takes about a tenth of a
-/// contended core. Measured on the coupled bench scene, three runs of each in turn (solvers at
-/// nice 0, started by hand): median step 9.65, 9.76, 9.43 ms against 9.27, 9.42, 9.24 ms,
-/// transport 0.30-0.40 against 0.18-0.21 ms per step. Lowering one's own priority needs no
-/// privilege, and raising it again would, so it stays: the dry comparison, which the coupler runs
-/// in its own process after the run, alone, runs at nice +10 too.
+/// step's log while they compute: at the solvers' priority its wake-ups would preempt a
+/// computing solver when there are fewer cores than processes (measured in
+/// docs/performance.md). Raising a priority again needs privilege, so the dry comparison that
+/// the coupler runs in its own process after the run keeps nice +10 too.
 pub fn yield_cores() {
     // SAFETY: nice(2) only changes the scheduling weight; its result (the new nice value, or −1
     // with errno, which only raising a priority can set) is not needed.
@@ -135,6 +140,37 @@ impl Solver {
         child.wait().ok().map(|s| format!("killed after {grace:?}: {}", describe(s)))
     }
 }
+
+/// Sleeps on the coupler's listener for at most `timeout`, noting the solvers' heartbeats that
+/// wake it.
+pub fn sleep(link: &Link, solvers: &mut [Solver], timeout: Duration) -> Result<(), Interrupted> {
+    for id in link.wait(timeout)? {
+        let role = id.checked_sub(HEARTBEAT_EVENT).and_then(|r| Role::from_u32(r as u32));
+        if let Some(s) = solvers.iter_mut().find(|s| Some(s.role) == role) {
+            s.last_heard = Instant::now();
+        }
+    }
+    Ok(())
+}
+
+/// The first solver that has not reported DONE and is gone or silent (silence only once the
+/// handshake is done).
+pub fn first_gone(solvers: &mut [Solver], handshake_done: bool) -> Option<(usize, Gone)> {
+    solvers.iter_mut().enumerate().filter(|(_, s)| !s.finished).find_map(|(k, s)| s.check(handshake_done).map(|why| (k, why)))
+}
+
+/// When a solver was found gone: during the handshake, or at a step — before its DONE when it
+/// exited cleanly without one.
+pub fn when_gone(why: &Gone, handshake_done: bool, step: u64) -> String {
+    match why {
+        _ if !handshake_done => "during the handshake".to_string(),
+        Gone::Exited(status) if status == CLEAN_EXIT => format!("before DONE at step {step}"),
+        _ => format!("at step {step}"),
+    }
+}
+
+/// [`describe`] of a zero exit code.
+const CLEAN_EXIT: &str = "exit code 0";
 
 fn describe(status: ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;

@@ -73,20 +73,17 @@
 //! solver's DONE is awaited, not compared) and the report says so.
 
 use crate::drive::{run_id, write_inputs, CoupleError};
-use crate::process::Solver;
+use crate::process::{first_gone, Solver, ABORT_GRACE, FINISH_GRACE, WATCH};
 use crate::scene::{CoupledScene, CoupledSceneError};
 use schemas::diff::{first_difference, slice_payload, status_difference, TopicLayout};
+use schemas::participant::Slot;
 use schemas::protocol::*;
 use schemas::record::{Log, Logged, Message, RecordError, Topic};
-use schemas::transport::{remove_stale_nodes, Link, TransportError, HEARTBEAT_EVENT};
+use schemas::transport::{remove_stale_nodes, Link, TransportError};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// How long the solver may take to exit after the last recorded message (its DONE).
-const FINISH_GRACE: Duration = Duration::from_secs(30);
-/// How long it may take to exit after an ABORT.
-const ABORT_GRACE: Duration = Duration::from_millis(500);
 /// Least time a live solver may spend without publishing an awaited message.
 const MIN_STALL: Duration = Duration::from_secs(30);
 
@@ -316,17 +313,28 @@ impl Plan {
         if !expected.get(&Topic::Status).is_some_and(|s| s.first().and_then(|e| e.status).is_some_and(|s| s.kind == STATUS_READY)) {
             return Err(unusable(format!("the log holds no READY status of the {} solver", solver.name())));
         }
-        // Where the tested solver's message a message of the other solver answers lies in its
-        // stream, by step and phase.
-        let find = |topic: Topic, step: u64, phase: u32| expected.get(&topic).and_then(|v| v.iter().position(|e| e.step == step && e.phase == Some(phase)));
+        // A message of the other solver answers the tested solver's message that its phase takes
+        // ([`Slot::answers`]), found in the tested solver's stream by step and phase.
+        let find = |slot: Slot| {
+            let (topic, step, phase) = match slot {
+                Slot::Particles { step, phase } => (Topic::Particles, step, Some(phase)),
+                Slot::Forces { step, phase } => (Topic::Forces, step, Some(phase)),
+                Slot::Porosity { step } => (Topic::Porosity, step, None),
+            };
+            expected.get(&topic).and_then(|v| v.iter().position(|e| e.step == step && e.phase == phase)).map(|k| (topic, k + 1))
+        };
+        let flags = commands.first().map_or(0, |c| c.flags);
         let mut actions: Vec<Action> = sends
             .into_iter()
             .map(|(send, counts)| {
+                let answered = match &send {
+                    Outgoing::Command(_) => None,
+                    Outgoing::Particles(h, _) => Slot::Particles { step: h.step, phase: h.phase }.answers(flags),
+                    Outgoing::Forces(h, _) => Slot::Forces { step: h.step, phase: h.phase }.answers(flags),
+                };
                 let after = match &send {
                     Outgoing::Command(_) => counts.into_iter().collect(),
-                    Outgoing::Particles(h, _) => h.step.checked_sub(1).and_then(|s| find(Topic::Forces, s, h.phase)).map(|k| vec![(Topic::Forces, k + 1)]).unwrap_or_default(),
-                    Outgoing::Forces(h, _) if h.phase == PHASE_FINAL => find(Topic::Particles, h.step + 1, PHASE_PREDICTED).map(|k| vec![(Topic::Particles, k + 1)]).unwrap_or_default(),
-                    Outgoing::Forces(..) => Vec::new(),
+                    _ => answered.and_then(find).into_iter().collect(),
                 };
                 Action { send, after }
             })
@@ -502,20 +510,16 @@ impl Replayer<'_> {
             if self.satisfied(need) {
                 return Ok(());
             }
-            let woken = self.link.wait(crate::drive::WATCH).map_err(|_| CoupleError::Interrupted { step: self.step() })?;
-            if woken.contains(&(HEARTBEAT_EVENT + self.role as usize)) {
-                self.solver.last_heard = Instant::now();
-            }
-            if !self.solver.finished {
-                if let Some(why) = self.solver.check(self.handshake_done) {
-                    // What it sent before it went still counts.
-                    self.pump()?;
-                    if self.satisfied(need) {
-                        return Ok(());
-                    }
-                    let pid = self.solver.pid.map_or("?".into(), |p| p.to_string());
-                    return Err(CoupleError::Gone { role: self.role.name(), pid, why, step: self.step() }.into());
+            let step = self.step();
+            let solvers = std::slice::from_mut(&mut self.solver);
+            crate::process::sleep(&self.link, solvers, WATCH).map_err(|_| CoupleError::Interrupted { step })?;
+            if let Some((_, why)) = first_gone(solvers, self.handshake_done) {
+                // What it sent before it went still counts.
+                self.pump()?;
+                if self.satisfied(need) {
+                    return Ok(());
                 }
+                return Err(CoupleError::gone(&self.solver, why, self.handshake_done, self.step()).into());
             }
             if !self.handshake_done && self.launched_at.elapsed() > self.startup {
                 return Err(CoupleError::Startup { role: self.role.name(), timeout: self.startup }.into());

@@ -45,11 +45,11 @@ struct Sample {
 }
 
 fn sample(c: &Coupled) -> Sample {
-    let f = c.fluid.as_ref().unwrap();
-    let d = &c.disks[0];
+    let f = &c.fluid.as_ref().unwrap().core;
+    let d = &c.disks()[0];
     let at = fluid_at(&f.fluid, &f.coupling.locator().locate(d.position).unwrap(), &f.fluid.phi);
     let law = DragLaw { rho: f.fluid.physics.rho, eta: f.fluid.physics.eta, exponent: f.coupling.settings.drag_exponent };
-    let (g, m, p) = (f.fluid.physics.gravity, 1.0 / d.inverse_mass, c.forces[0].pressure);
+    let (g, m, p) = (f.fluid.physics.gravity, 1.0 / d.inverse_mass, c.forces()[0].pressure);
     let weight = (m * g[0] + p[0]).hypot(m * g[1] + p[1]);
     let slip = (d.velocity[0] - at.velocity[0]).hypot(d.velocity[1] - at.velocity[1]);
     let buoyancy = p[1] / (law.rho * d.volume * g[1].abs());
@@ -115,7 +115,7 @@ fn a_grain_of_the_fluids_density_stays_put() {
     let out = scratch("neutral");
     let (_, c) = run_in_process(&scene, &out, |_| {}).unwrap();
     let _ = std::fs::remove_dir_all(&out);
-    let d = &c.disks[0];
+    let d = &c.disks()[0];
     let moved = (d.position[0] - 0.02).hypot(d.position[1] - 0.18);
     assert!(moved < 1e-6, "the neutral disk moved {moved} m");
 }
@@ -132,12 +132,12 @@ fn the_fluid_loses_the_momentum_the_grains_receive() {
     let out = scratch("momentum");
     let mut checked = 0;
     run_in_process(&scene, &out, |c| {
-        let f = c.fluid.as_ref().unwrap();
+        let f = &c.fluid.as_ref().unwrap().core;
         let fl = &f.fluid;
         let on_fluid: Vec<f64> = (0..2)
             .map(|k| (0..fl.mesh.nodes.len()).map(|i| (fl.force[i][k] - fl.friction[i] * fl.velocity(i)[k] / fl.phi[i]) * f.coupling.nodal_area()[i]).sum())
             .collect();
-        let on_grains = c.forces.iter().fold([0.0; 2], |s, f| [s[0] + f.drag[0], s[1] + f.drag[1]]);
+        let on_grains = c.forces().iter().fold([0.0; 2], |s, f| [s[0] + f.drag[0], s[1] + f.drag[1]]);
         for k in 0..2 {
             let scale = on_grains[1].abs().max(1e-30);
             assert!((on_fluid[k] + on_grains[k]).abs() <= 1e-12 * scale, "step {}: fluid {on_fluid:?}, grains {on_grains:?}", c.steps);

@@ -1,63 +1,11 @@
-//! What the granular solver gives the fluid and takes from it (DESIGN.md §4, docs/protocol.md):
+//! What the granular solver gives the fluid and takes from it (docs/design.md §4.5, docs/protocol.md):
 //! per-disk state out, per-disk interaction forces in, turned into a force and a torque on each
 //! grain that are held constant over the coupled step's sub-steps.
 
 use crate::geometry::Vec2;
-use crate::pipeline::{Warm, World};
-use crate::run::{breakdown, Participant, RunError};
+use crate::pipeline::World;
 use schemas::protocol::{DiskForce, DiskState};
 use std::f64::consts::PI;
-
-/// What one coupled step of the grains did.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct GrainStep {
-    pub substeps: u32,
-    /// Sub-steps accepted without a converged contact solve.
-    pub unconverged: u32,
-}
-
-impl Participant {
-    /// [`Participant::initialize`] for a coupled run: also finds the initial contacts, whose
-    /// count the first disk states carry.
-    pub fn initialize_coupled(loaded: &crate::scene::LoadedScene, out: &std::path::Path, vtk_root: &std::path::Path) -> Result<Self, RunError> {
-        let mut grains = Self::initialize(loaded, out, vtk_root, true)?;
-        grains.world.detect(0.0);
-        Ok(grains)
-    }
-
-    /// One coupled step of `dt` with the fluid's `forces` held constant over its sub-steps
-    /// (`None`: a dry step).
-    pub fn advance_coupled(&mut self, forces: Option<&[DiskForce]>, dt: f64) -> Result<GrainStep, RunError> {
-        match forces {
-            Some(f) => set_fluid_forces(&mut self.world, f),
-            None => self.world.external_force.clear(),
-        }
-        let unconverged = self.world.stats.unconverged;
-        let substeps = self.advance_from_prediction(dt)?;
-        Ok(GrainStep { substeps, unconverged: (self.world.stats.unconverged - unconverged) as u32 })
-    }
-
-    /// [`Participant::advance`] warm-started from the sub-step forces of this step's prediction
-    /// (if there was one, which is then spent).
-    fn advance_from_prediction(&mut self, dt: f64) -> Result<u32, RunError> {
-        let n = self.world.advance_warm(dt, Warm::From(&self.prediction));
-        self.prediction.clear();
-        self.end_step(n)
-    }
-
-    /// The predictor of the predictor–corrector (DESIGN.md §4): the disk states a copy of the
-    /// world reaches after `dt` with `forces`; the world itself is left as it was, but the
-    /// copy's sub-step contact forces are kept to warm-start the step's final advance.
-    pub fn predict(&mut self, forces: &[DiskForce], dt: f64, volume_scale: f64) -> Result<Vec<DiskState>, RunError> {
-        let mut world = self.world.clone();
-        set_fluid_forces(&mut world, forces);
-        world.advance_warm(dt, Warm::Record(&mut self.prediction));
-        match breakdown(&world) {
-            Some(reason) => Err(RunError::Diverged { time: world.time, reason: format!("prediction: {reason}"), out: self.out.clone() }),
-            None => Ok(disk_states(&world, volume_scale)),
-        }
-    }
-}
 
 /// The state of every disk: centre, velocity of the centre u + ω × r, its grain's ω, radius,
 /// volume π r² · `volume_scale`, the inverse of its share of the grain's mass,

@@ -6,6 +6,7 @@
 //! [`scene`] (scene files and column preparation), [`measure`] (mobility, orientations),
 //! [`output`] (VTK, summaries, packings) and [`run`] (a whole run with its progress bar).
 
+#[cfg(feature = "process")]
 pub mod adapter;
 pub mod coupling;
 pub mod dynamics;
@@ -13,5 +14,6 @@ pub mod geometry;
 pub mod pipeline;
 pub mod measure;
 pub mod output;
+pub mod participant;
 pub mod run;
 pub mod scene;

@@ -1,14 +1,14 @@
-//! A whole dry run of a scene: prepare (or load) the column, open the gate, collapse to rest,
-//! write VTK frames, the settled packing and `summary.json`, with a progress bar.
+//! A whole dry run of a scene: the [`GranularParticipant`] prepared, stepped to rest with VTK
+//! frames and a progress bar, and finished (settled packing, `summary.json`).
 
-use crate::measure::{Mobility, OrientationHistogram};
-use crate::output::packing::Packing;
-use crate::output::summary::{Orientations, SolverFigures, Summary, WallSeconds};
-use crate::output::vtk::{VtkError, VtkSeries};
-use crate::output::write_atomic;
-use crate::pipeline::{SubstepForces, World};
-use crate::scene::{build_world, LoadedScene, SceneError};
 use crate::geometry::Vec2;
+use crate::measure::OrientationHistogram;
+use crate::output::summary::{Orientations, SolverFigures, Summary, WallSeconds};
+use crate::output::vtk::VtkError;
+use crate::output::write_atomic;
+use crate::participant::GranularParticipant;
+use crate::pipeline::World;
+use crate::scene::{LoadedScene, SceneError};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -34,112 +34,16 @@ pub enum RunError {
     Diverged { time: f64, reason: String, out: PathBuf },
 }
 
-/// The granular participant of a run: `initialize` (prepare or load the column, open the gate,
-/// write frame 0) → `advance(dt)` per control or coupled step → `finalize` (last frame,
-/// mobility, `summary.json`). A dry run drives it to rest; the coupler drives it step by step.
-pub struct Participant {
-    pub loaded: LoadedScene,
-    pub world: World,
-    pub out: PathBuf,
-    r_i: f64,
-    initial: Initial,
-    vtk: VtkSeries,
-    pub steps: u64,
-    preparation_seconds: f64,
-    stages: Vec<crate::scene::PreparationStage>,
-    started: Instant,
-    /// Sub-step forces of this step's prediction ([`Participant::predict`]), empty without one.
-    pub(crate) prediction: SubstepForces,
-    /// A coupled run's session timing, for `summary.json` (set by the adapter).
-    pub session: Option<schemas::session::Timing>,
-}
-
-impl Participant {
-    /// Prepares the scene's column (with a spinner unless `quiet`), writes `scene.toml` and
-    /// `packing.json` into `out`, the walls and frame 0 into `vtk_root/vtk`, and opens the gate:
-    /// t = 0 of the collapse.
-    pub fn initialize(loaded: &LoadedScene, out: &Path, vtk_root: &Path, quiet: bool) -> Result<Self, RunError> {
-        std::fs::create_dir_all(out).map_err(|source| RunError::Io { path: out.to_path_buf(), source })?;
-        write_file(&out.join("scene.toml"), loaded.resolved_toml().as_bytes())?;
-        let scene = &loaded.scene;
-        let prep_bar = spinner(quiet);
-        let prepared = build_world(loaded, &mut |stage, w| {
-            prep_bar.set_message(format!("preparing: {stage} t = {:.3} s, {} contacts, KE/m = {:.2e} J/kg", w.time, w.contacts.len(), w.specific_kinetic_energy()));
-            prep_bar.tick();
-        })?;
-        prep_bar.finish_and_clear();
-        let mut world = prepared.world;
-        Packing::from_world(&world).write(&out.join("packing.json")).map_err(|source| RunError::Io { path: out.join("packing.json"), source })?;
-        world.time = 0.0;
-        world.stats = Default::default();
-        open_gate(&mut world, prepared.gate, scene.gate.lift_velocity);
-        let initial = snapshot(&world, prepared.r_i, scene.output.histogram_bin);
-        let mut vtk = VtkSeries::create(vtk_root)?;
-        vtk.write_walls(&world)?;
-        vtk.write_frame(&world)?;
-        Ok(Self {
-            loaded: loaded.clone(),
-            world,
-            out: out.to_path_buf(),
-            r_i: prepared.r_i,
-            initial,
-            vtk,
-            steps: 0,
-            preparation_seconds: prepared.preparation_seconds,
-            stages: prepared.stages,
-            started: Instant::now(),
-            prediction: SubstepForces::default(),
-            session: None,
-        })
-    }
-
-    /// One step of `dt` in the sub-steps of the rule of DESIGN.md §2, with the external loads
-    /// currently set on the world. A non-finite state is an error (the files so far stay valid).
-    pub fn advance(&mut self, dt: f64) -> Result<u32, RunError> {
-        let n = self.world.advance(dt);
-        self.end_step(n)
-    }
-
-    /// Counts a step of `n` sub-steps just done; a non-finite state is an error.
-    pub(crate) fn end_step(&mut self, n: u32) -> Result<u32, RunError> {
-        self.steps += 1;
-        match breakdown(&self.world) {
-            Some(reason) => Err(RunError::Diverged { time: self.world.time, reason, out: self.out.clone() }),
-            None => Ok(n),
-        }
-    }
-
-    pub fn write_frame(&mut self) -> Result<(), RunError> {
-        Ok(self.vtk.write_frame(&self.world)?)
-    }
-
-    /// Writes the last frame (unless one was written at this time) and `summary.json` (status:
-    /// `rest`, `max_time` or the failure).
-    pub fn finalize(&mut self, status: String) -> Result<Summary, RunError> {
-        let collapse_seconds = self.started.elapsed().as_secs_f64();
-        if self.vtk.last_time() != Some(self.world.time) {
-            self.vtk.write_frame(&self.world)?;
-        }
-        let mut summary = summarise(&self.loaded, &self.world, &self.initial, status, self.steps, self.preparation_seconds, collapse_seconds);
-        summary.preparation = self.stages.clone();
-        summary.session = self.session;
-        summary.set_mobility(&Mobility::measure(&self.world, self.r_i, link_gap(&self.world)));
-        let text = serde_json::to_string_pretty(&summary).expect("a summary always serialises");
-        write_file(&self.out.join("summary.json"), text.as_bytes())?;
-        Ok(summary)
-    }
-}
-
 /// Runs a dry scene to rest (or to `time.max_time`) and returns its summary.
 pub fn run(loaded: &LoadedScene, options: &RunOptions) -> Result<Summary, RunError> {
-    let mut p = Participant::initialize(loaded, &options.out, &options.out, options.quiet)?;
+    let mut p = GranularParticipant::initialize(loaded, &options.out, &options.out, options.quiet)?;
     let scene = &loaded.scene;
     let bar = collapse_bar(options.quiet, scene.time.max_time);
     let criterion = scene.time.rest_criterion();
     let start = Instant::now();
     let mut next_frame = scene.output.interval;
     let outcome = loop {
-        if let Err(e) = p.advance(criterion.dt) {
+        if let Err(e) = p.step(criterion.dt) {
             break Err(e);
         }
         let w = &p.world;
@@ -163,17 +67,17 @@ pub fn run(loaded: &LoadedScene, options: &RunOptions) -> Result<Summary, RunErr
         Ok(false) => "max_time".to_string(),
         Err(e) => format!("failed: {e}"),
     };
-    let summary = p.finalize(status)?;
+    let summary = p.finish(status, None)?;
     outcome.map(|_| summary)
 }
 
 /// Two grains belong to one deposit when their disks are closer than 5% of the smallest radius.
-fn link_gap(world: &World) -> f64 {
+pub(crate) fn link_gap(world: &World) -> f64 {
     0.05 * world.disks.min_radius()
 }
 
 /// The gate is taken out at once (lift velocity 0) or lifted at the given velocity.
-fn open_gate(world: &mut World, gate: usize, lift_velocity: f64) {
+pub(crate) fn open_gate(world: &mut World, gate: usize, lift_velocity: f64) {
     if lift_velocity > 0.0 {
         let body = world.segments.body[gate] as usize;
         world.bodies.velocity[body] = Vec2::new(0.0, lift_velocity);
@@ -189,13 +93,13 @@ pub(crate) fn breakdown(world: &World) -> Option<String> {
 }
 
 /// Figures of the column at t = 0.
-struct Initial {
+pub(crate) struct Initial {
     orientation: OrientationHistogram,
     height: f64,
     area_fraction: f64,
 }
 
-fn snapshot(world: &World, r_i: f64, bin: f64) -> Initial {
+pub(crate) fn snapshot(world: &World, r_i: f64, bin: f64) -> Initial {
     let d = &world.disks;
     let height = (0..d.len()).map(|i| d.world[i].y + d.radius[i]).fold(0.0, f64::max);
     let area: f64 = d.radius.iter().map(|r| std::f64::consts::PI * r * r).sum();
@@ -208,7 +112,7 @@ fn orientations(world: &World, bin: f64) -> OrientationHistogram {
     OrientationHistogram::new(&angles, bin)
 }
 
-fn summarise(loaded: &LoadedScene, world: &World, initial: &Initial, status: String, steps: u64, preparation: f64, collapse: f64) -> Summary {
+pub(crate) fn summarise(loaded: &LoadedScene, world: &World, initial: &Initial, status: String, steps: u64, preparation: f64, collapse: f64) -> Summary {
     let scene = &loaded.scene;
     Summary {
         scene: loaded.name().to_string(),
@@ -241,11 +145,11 @@ fn summarise(loaded: &LoadedScene, world: &World, initial: &Initial, status: Str
     }
 }
 
-fn write_file(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
+pub(crate) fn write_file(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
     write_atomic(path, bytes).map_err(|source| RunError::Io { path: path.to_path_buf(), source })
 }
 
-fn spinner(quiet: bool) -> ProgressBar {
+pub(crate) fn spinner(quiet: bool) -> ProgressBar {
     if quiet {
         return ProgressBar::hidden();
     }

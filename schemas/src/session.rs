@@ -5,6 +5,7 @@
 
 use crate::anticipate::{Plan, Waits};
 use crate::protocol::{Command, Role, Status, COMMAND_ABORT, COMMAND_START, PROTOCOL_VERSION, STATUS_DONE, STATUS_FAILED, STATUS_READY};
+use crate::timing::Timing;
 use crate::transport::{Heartbeat, Interrupted, Link, TransportError};
 use std::cell::{Cell, RefCell};
 use std::time::{Duration, Instant};
@@ -46,18 +47,6 @@ pub struct Session {
     waits: RefCell<Waits>,
     position: Cell<usize>,
     waiting: Cell<Duration>,
-}
-
-/// Where a solver's time went during a session (its `summary.json`, `"session"`): `busy` from
-/// the end of each wait (or notification) to the next publication, i.e. computing and writing
-/// its messages; `notify` waking their readers; `waiting` for the coupler's commands and the
-/// other solver's messages. Summed over the session's steps, `busy` is the solver's share of the
-/// coupled step's critical path.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Timing {
-    pub busy_seconds: f64,
-    pub notify_seconds: f64,
-    pub waiting_seconds: f64,
 }
 
 impl Session {

@@ -37,7 +37,7 @@ fn three_processes_give_the_in_process_states_bit_for_bit() {
     let recorded = final_states(&dir.join("out/exchange.mcap"));
     let loaded = coupler::scene::CoupledScene::load(&scene).unwrap();
     let mut direct = Vec::new();
-    coupler::inprocess::run_in_process(&loaded, &dir.join("direct"), |c| direct.push(c.disks.clone())).unwrap();
+    coupler::inprocess::run_in_process(&loaded, &dir.join("direct"), |c| direct.push(c.disks().to_vec())).unwrap();
     assert_eq!(recorded.len(), direct.len() + 1, "steps + the initial state");
     for (step, (a, b)) in recorded[1..].iter().zip(&direct).enumerate() {
         assert_eq!(schemas::protocol::bytes_of(a), schemas::protocol::bytes_of(b), "step {}", step + 1);
@@ -74,7 +74,7 @@ fn an_immersed_column_gives_the_in_process_states_bit_for_bit() {
     let recorded = final_states(&dir.join("out/exchange.mcap"));
     let loaded = coupler::scene::CoupledScene::load(&scene).unwrap();
     let mut direct = Vec::new();
-    coupler::inprocess::run_in_process(&loaded, &dir.join("direct"), |c| direct.push(c.disks.clone())).unwrap();
+    coupler::inprocess::run_in_process(&loaded, &dir.join("direct"), |c| direct.push(c.disks().to_vec())).unwrap();
     assert_eq!((recorded.len(), direct.len()), (61, 60), "steps + the initial state");
     assert!(direct[0].len() > 300, "{} disks", direct[0].len());
     for (step, (a, b)) in recorded[1..].iter().zip(&direct).enumerate() {

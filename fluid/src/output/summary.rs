@@ -36,7 +36,7 @@ pub struct Summary {
     pub steady: Option<SteadyFigures>,
     /// Coupled runs only: where the session's time went (computing, notifying, waiting).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub session: Option<schemas::session::Timing>,
+    pub session: Option<schemas::timing::Timing>,
 }
 
 impl MeshFigures {

@@ -35,7 +35,7 @@ pub struct Summary {
     pub orientation: Orientations,
     /// Coupled runs only: where the session's time went (computing, notifying, waiting).
     #[serde(skip_serializing_if = "Option::is_none", default)]
-    pub session: Option<schemas::session::Timing>,
+    pub session: Option<schemas::timing::Timing>,
 }
 
 #[derive(Clone, Copy, Debug, Serialize)]
