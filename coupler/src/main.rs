@@ -1,7 +1,7 @@
 //! `coupler run [SCENE] [--out DIR] [--quiet] [--wait-for-solvers] [--compare-dry] [--placement shared|free]`: the user's
 //! entry point. It launches the solvers a scene needs as child processes (a dry scene: the
 //! granular solver only), couples them over iceoryx2 and records every exchange to
-//! `DIR/exchange.mcap` (DESIGN.md §5, docs/protocol.md). Without SCENE it runs the built-in
+//! `DIR/exchange.mcap` (docs/design.md §5, docs/protocol.md). Without SCENE it runs the built-in
 //! default scene, an immersed column collapse.
 //!
 //! `coupler replay LOG --solver granular|fluid [--check] [--out DIR]`: re-runs one solver alone

@@ -1,5 +1,5 @@
 //! Element residual of the stabilised P1–P1 volume-averaged Navier–Stokes equations
-//! (DESIGN.md §3; Coppin et al. 2022 eqs. 1–2), written once over [`Scalar`]: on dual numbers
+//! (docs/design.md §3.1–3.2; Coppin et al. 2022 eqs. 1–2), written once over [`Scalar`]: on dual numbers
 //! its derivatives give the exact element Jacobian, on `f64` it is the residual alone.
 //!
 //! Unknowns per node: superficial velocity v = φ u (m/s) and pressure p (Pa). With u = v/φ the

@@ -51,7 +51,7 @@ fn bulk_area_fraction(disks: &[(usize, granular::geometry::Vec2, f64)], height: 
 /// bulk 0.647 ± 0.021 (standard error of the mean 0.005; 0.647 ± 0.026 when every preparation
 /// stage started from zero contact forces), whole column 0.603 ± 0.014 (its top
 /// disk sets the height, so the rough surface counts). Settled columns of such grains reach
-/// 0.66–0.70 (DESIGN.md §6) over their bulk; this column is only five grain lengths wide and
+/// 0.66–0.70 (docs/design.md §7) over their bulk; this column is only five grain lengths wide and
 /// its bulk window lies within a grain length of the walls, which loosen the packing, so the
 /// mean is asserted within 0.62–0.72 (0.04 below and 0.02 above the study's range, 7 and 3
 /// standard errors from the measured mean).

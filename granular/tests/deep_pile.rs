@@ -1,5 +1,5 @@
 //! A deep pile with the solver's default settings comes to rest, and a step then costs about one
-//! local solve per contact, the queue's promise (DESIGN.md §2: "a column at rest costs almost
+//! local solve per contact, the queue's promise (docs/design.md §2.4: "a column at rest costs almost
 //! nothing"). With the normal residual fixed at its upper bound (`relative_residual` = 0) the
 //! same pile keeps bouncing for ever (granular::dynamics::RELATIVE_RESIDUAL).
 

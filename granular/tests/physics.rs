@@ -1,4 +1,4 @@
-//! Physics of the NSCD solver against analytic solutions (DESIGN.md §2).
+//! Physics of the NSCD solver against analytic solutions (docs/design.md §2).
 
 use granular::dynamics::{solve_contacts, Bodies, Contact, ContactKey, SolverMethod, SolverSettings};
 use granular::geometry::{collinear_clump, disk_disk, MassProperties, Vec2};

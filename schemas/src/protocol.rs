@@ -1,4 +1,4 @@
-//! The co-simulation protocol's messages (DESIGN.md §5; layouts, order and handshake in
+//! The co-simulation protocol's messages (docs/design.md §5; layouts, order and handshake in
 //! `docs/protocol.md`). Every type is `#[repr(C)]` with explicit padding, so that its layout is
 //! the same in any language; its `type_name` is the name iceoryx2 checks when a port opens a
 //! service. Units are SI; in 2D a "volume" is an area per metre of depth (m²) and a force is per
@@ -164,7 +164,7 @@ pub struct Command {
     pub flags: u32,
     /// Disks of the run (sent with [`COMMAND_START`]).
     pub disk_count: u32,
-    /// Predictor–corrector weight α of f₀ (DESIGN.md §4).
+    /// Predictor–corrector weight α of f₀ (docs/design.md §4.4).
     pub alpha: f64,
     /// Process id of the coupler: a solver whose coupler is gone stops.
     pub coupler_pid: u32,

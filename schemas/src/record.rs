@@ -1,4 +1,4 @@
-//! The MCAP log of a coupled run (DESIGN.md §5): every message the participants exchange, with
+//! The MCAP log of a coupled run (docs/design.md §5): every message the participants exchange, with
 //! its exact bytes, so that either solver can be re-run alone against the other's recorded
 //! messages and compared bit for bit with its own.
 //!

@@ -1,4 +1,4 @@
-//! Di Felice-type drag on a disk in a suspension (DESIGN.md §4; Di Felice 1994, with the
+//! Di Felice-type drag on a disk in a suspension (docs/design.md §4.2; Di Felice 1994, with the
 //! Dallavalle coefficient C_d(x) = (0.63 + 4.8/√x)²), per unit depth in 2D (A_p = d_p).
 
 use serde::{Deserialize, Serialize};
@@ -54,7 +54,7 @@ impl DragLaw {
 
     /// Drag coefficient γ (kg/(m·s), force per unit depth per unit slip) at slip speed
     /// Δu = |u_p − u_f| ≥ 0, porosity φ and diameter d_p:
-    ///   γ = ½ ρ_f d_p Δu C_d(φ Re) φ^(−β)   (DESIGN.md §4, A_p = d_p in 2D).
+    ///   γ = ½ ρ_f d_p Δu C_d(φ Re) φ^(−β)   (docs/design.md §4.2, A_p = d_p in 2D).
     /// With s = √(φ ρ_f d_p / η), √(φ Re) = s √Δu and Δu C_d(φ Re) = (0.63 √Δu + 4.8 / s)², so
     ///   γ = ½ ρ_f d_p (0.63 √Δu + 4.8 / s)² φ^(−β),
     /// finite at Δu = 0 where it is the Stokes-like γ₀ = ½ · 4.8² η φ^(−1−β) (no 0/0).

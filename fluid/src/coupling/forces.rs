@@ -1,4 +1,4 @@
-//! Interaction force between the fluid and one disk (DESIGN.md §4), and the drag's share on
+//! Interaction force between the fluid and one disk (docs/design.md §4.2–4.3), and the drag's share on
 //! the fluid as an explicit force density plus an implicit nodal friction.
 //!
 //! On disk p: F_p = F_drag + F_pressure with F_pressure = −V_p ∇p(x_p) and the implicit
@@ -7,7 +7,7 @@
 //! that a dense packing, where γ is large, is a Darcy resistance the fluid meets within the step
 //! instead of a force that lags one step behind and lets the fluid accelerate through the grains.
 //!
-//! Why the pressure part is not in the reaction: the fluid's momentum equation (DESIGN.md eq. 2)
+//! Why the pressure part is not in the reaction: the fluid's momentum equation (docs/design.md §3.1)
 //! written with the full −∇p and the reaction f = −Σ(F_drag + F_pressure) is, in the continuum,
 //! −φ∇p with the reaction of the drag alone, since −Σ F_pressure per unit volume is (1 − φ)∇p.
 //! The fluid takes the second form, implicitly ([`crate::element::Physics::solid_pressure`]): at
@@ -58,7 +58,7 @@ pub fn fluid_at(fluid: &Fluid, location: &Location, phi: &[f64]) -> FluidAt {
     at
 }
 
-/// The implicit drag of one disk over a coupling step of `dt` (DESIGN.md §4, Patankar), fixed
+/// The implicit drag of one disk over a coupling step of `dt` (docs/design.md §4.3, Patankar), fixed
 /// before the fluid step from the fluid at its start (`at`) and gravity `gravity`:
 ///   F_drag = −γ_eff (a − u_f⁺),  γ_eff = γ / (1 + Δt γ / m),  a = u + Δt W/m,
 /// γ = γ(|u − u_f|, φ, 2r) at the slip at the step's start, u_f⁺ the fluid velocity at the

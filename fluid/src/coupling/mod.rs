@@ -1,4 +1,4 @@
-//! The fluid side of the fluid–grain coupling (DESIGN.md §3–4), as a library for the fluid's
+//! The fluid side of the fluid–grain coupling (docs/design.md §4), as a library for the fluid's
 //! co-simulation adapter: porosity on the mesh from the disks and their implicit drag on the
 //! fluid before a fluid step ([`Coupling::porosity`], [`Coupling::prepare_drag`]), and
 //! after it the force on every disk ([`Coupling::forces_on`]). No transport here: the adapter

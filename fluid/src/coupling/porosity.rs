@@ -1,4 +1,4 @@
-//! Porosity of the fluid mesh from the disks (DESIGN.md §3): each disk's volume V_p is spread
+//! Porosity of the fluid mesh from the disks (docs/design.md §4.1): each disk's volume V_p is spread
 //! over the nodes with weights w_pi summing to one (the *kernel*), and
 //!   φ_i = 1 − Σ_p w_pi V_p / ∫N_i dΩ,
 //! so that Σ_i (1 − φ_i) ∫N_i dΩ = Σ_p V_p Σ_i w_pi = Σ_p V_p exactly (before clamping). The same
@@ -102,7 +102,7 @@ impl PorosityReport {
 }
 
 /// Nodal porosity φ_i = max(φ_min, 1 − Σ_p w_pi V_p / ∫N_i dΩ) into `phi`, with `nodal_area`
-/// the lumped areas ∫N_i dΩ (DESIGN.md §3).
+/// the lumped areas ∫N_i dΩ (docs/design.md §4.1).
 pub fn nodal_porosity(kernel: &Kernel, disks: &[DiskState], nodal_area: &[f64], min_porosity: f64, phi: &mut [f64]) -> PorosityReport {
     phi.fill(0.0);
     for (p, disk) in disks.iter().enumerate() {
@@ -127,7 +127,7 @@ pub fn nodal_porosity(kernel: &Kernel, disks: &[DiskState], nodal_area: &[f64], 
     report
 }
 
-/// Whether the mesh is coarser than the grains, as the unresolved method assumes (DESIGN.md §3).
+/// Whether the mesh is coarser than the grains, as the unresolved method assumes (docs/design.md §3.1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SizeCheck {
     /// h_min ≥ d_max.

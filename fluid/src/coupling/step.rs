@@ -1,4 +1,4 @@
-//! One coupled step on the fluid side (DESIGN.md §4), without transport: the same calls serve
+//! One coupled step on the fluid side (docs/design.md §4, §5.2), without transport: the same calls serve
 //! the fluid process (`fluid couple`) and the coupler's in-process mode.
 //!
 //! [`CoupledFluid::step`]: porosity and implicit drag of the grains at tⁿ → fluid step → forces
@@ -113,7 +113,7 @@ impl CoupledFluid {
 
 /// The unresolved model averages over elements larger than the grains: every element's size
 /// √(2 A_e) (the side of the square cell of a structured mesh) must exceed the largest disk
-/// diameter, or porosity and drag lose their meaning (DESIGN.md §3).
+/// diameter, or porosity and drag lose their meaning (docs/design.md §3.1).
 pub fn check_resolution(mesh: &crate::mesh::Mesh, disks: &[DiskState]) -> Result<(), CouplingError> {
     let diameter = disks.iter().map(|d| 2.0 * d.radius).fold(0.0, f64::max);
     let smallest = (0..mesh.triangles.len()).map(|e| (e, (2.0 * mesh.area(e)).sqrt())).min_by(|a, b| a.1.total_cmp(&b.1));

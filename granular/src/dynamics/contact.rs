@@ -49,7 +49,7 @@ impl Contact {
     /// Builds the contact's local frame and its local Delassus matrix with the true lever arms:
     ///   W_nn = 1/m_a + 1/m_b + (r_a×n)²/I_a + (r_b×n)²/I_b,
     ///   W_nt = (r_a×n)(r_a×t)/I_a + (r_b×n)(r_b×t)/I_b,
-    ///   W_tt = 1/m_a + 1/m_b + (r_a×t)²/I_a + (r_b×t)²/I_b   (Jean 1999; DESIGN.md §2).
+    ///   W_tt = 1/m_a + 1/m_b + (r_a×t)²/I_a + (r_b×t)²/I_b   (Jean 1999; docs/design.md §2.3).
     pub fn new(key: ContactKey, a: usize, b: usize, p: &Proximity, mu: f64, bodies: &Bodies) -> Self {
         let n = p.normal;
         let t = perp(n);

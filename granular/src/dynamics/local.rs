@@ -1,5 +1,5 @@
 //! Closed-form solution of the 2D frictional contact problem of one contact
-//! (all other contacts frozen), Jean 2010; DESIGN.md §2.
+//! (all other contacts frozen), Jean 2010; docs/design.md §2.3.
 
 /// U = U_free + W P for one contact, with U_free,n already shifted by g/Δt.
 #[derive(Clone, Copy, Debug, PartialEq)]

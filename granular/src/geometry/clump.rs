@@ -16,7 +16,7 @@ pub struct MassProperties {
 
 impl MassProperties {
     /// Clump of disks `(centre, radius)` with density `rho` (kg/m³), each disk of area π r²:
-    /// m = Σ m_i, x_G = Σ m_i x_i / m, I = Σ m_i (r_i²/2 + |x_i − x_G|²) (DESIGN.md §2).
+    /// m = Σ m_i, x_G = Σ m_i x_i / m, I = Σ m_i (r_i²/2 + |x_i − x_G|²) (docs/design.md §2.1).
     /// Overlaps between the disks of one clump are not subtracted (touching disks do not overlap).
     pub fn of_disks(disks: &[(Vec2, f64)], rho: f64) -> Self {
         let masses: Vec<f64> = disks.iter().map(|&(_, r)| rho * PI * r * r).collect();

@@ -1,4 +1,4 @@
-//! Measurements of the study (DESIGN.md §6): mobility of the deposit and grain orientations.
+//! Measurements of the study (docs/design.md §7): mobility of the deposit and grain orientations.
 
 mod mobility;
 mod orientation;

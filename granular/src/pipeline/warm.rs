@@ -1,9 +1,9 @@
 //! Warm start of an advance from the sub-step forces of another advance of the same world from
-//! the same state. The predictor–corrector (DESIGN.md §4) advances the grains twice per coupled
+//! the same state. The predictor–corrector (docs/design.md §4.4) advances the grains twice per coupled
 //! step: the prediction with the fluid forces f₀, then the final advance with α f₀ + (1 − α) f₁.
 //! Both start from the same state with the same sub-steps, so the prediction's converged contact
 //! forces of sub-step i are a closer start for the final sub-step i than the final advance's own
-//! forces of sub-step i − 1 (the default warm start, DESIGN.md §2 step 3).
+//! forces of sub-step i − 1 (the default warm start, docs/design.md §2.2 step 3).
 
 use super::broad_phase::{carry_forces, Candidate};
 

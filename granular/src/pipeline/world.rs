@@ -1,4 +1,4 @@
-//! The granular world and its time step (Moreau–Jean, DESIGN.md §2):
+//! The granular world and its time step (Moreau–Jean, docs/design.md §2.2):
 //! free velocity → detection → contact solve → symplectic Euler update.
 
 use super::{BroadPhase, SubstepForces};
@@ -40,7 +40,7 @@ pub struct WorldSettings {
     /// this many times in a row.
     pub max_halvings: u32,
     /// Sub-step rule: no point of a grain moves more than this fraction of the smallest radius
-    /// per sub-step (DESIGN.md §2 uses 1/8).
+    /// per sub-step (docs/design.md §2.5; 1/8 by default).
     pub max_displacement_fraction: f64,
     /// Lower bound on the number of sub-steps per call of [`World::advance`].
     pub min_substeps: u32,
@@ -48,7 +48,7 @@ pub struct WorldSettings {
 
 /// Where the contact solve of each sub-step of an advance starts from.
 pub enum Warm<'a> {
-    /// The forces of the previous sub-step (DESIGN.md §2 step 3).
+    /// The forces of the previous sub-step (docs/design.md §2.2 step 3).
     Previous,
     /// The same, and each sub-step's final forces are recorded here.
     Record(&'a mut SubstepForces),
@@ -116,7 +116,7 @@ impl World {
     }
 
     /// Advances by `dt` in n_sub = max(n_min, ⌈v_max (Δt) / (f r_min)⌉) equal sub-steps, where
-    /// v_max bounds the speed of every disk point over the step (DESIGN.md §2). Returns n_sub.
+    /// v_max bounds the speed of every disk point over the step (docs/design.md §2.5). Returns n_sub.
     pub fn advance(&mut self, dt: f64) -> u32 {
         self.advance_warm(dt, Warm::Previous)
     }

@@ -1,4 +1,4 @@
-//! Column preparation (DESIGN.md §6): random sequential addition of grains at their drawn
+//! Column preparation (docs/design.md §7): random sequential addition of grains at their drawn
 //! orientations in a loose packing behind the gate, a fall under gravity (rotations optionally
 //! frozen), release of the rotations, trimming above the target height, and a final settling.
 

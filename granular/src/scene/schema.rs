@@ -112,7 +112,7 @@ pub struct BoxSection {
     pub height: f64,
 }
 
-/// A column of grains to prepare against the left wall (DESIGN.md §6).
+/// A column of grains to prepare against the left wall (docs/design.md §7).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Column {
