@@ -1,6 +1,6 @@
 //! Range checks of `[coupling]` and the cross-checks between `[grains]` and `[flow]`.
 
-use super::schema::CouplingFile;
+use super::schema::CouplingSection;
 use super::CoupledSceneError;
 use fluid::coupling::drag::DragExponent;
 use fluid::scene::Rectangle;
@@ -20,12 +20,13 @@ fn check<T: std::fmt::Display>(path: &Path, key: &str, value: T, ok: bool, expec
 }
 
 /// Every `[coupling]` key within its range; the first violation is reported.
-pub(crate) fn coupling(path: &Path, c: &CouplingFile) -> Result<(), CoupledSceneError> {
+pub(crate) fn coupling(path: &Path, c: &CouplingSection) -> Result<(), CoupledSceneError> {
     check(path, "coupling.dt", c.dt, c.dt > 0.0 && c.dt.is_finite(), "a finite step (s) > 0")?;
     check(path, "coupling.alpha", c.alpha, (0.0..=1.0).contains(&c.alpha), "a weight in [0, 1]")?;
     check(path, "coupling.volume_scale", c.volume_scale, c.volume_scale > 0.0 && c.volume_scale <= 1.0, "a scale in (0, 1]")?;
-    check(path, "coupling.min_porosity", c.min_porosity, c.min_porosity > 0.0 && c.min_porosity < 1.0, "a porosity in (0, 1)")?;
-    if let DragExponent::Fixed(beta) = c.drag_exponent {
+    let s = &c.settings;
+    check(path, "coupling.min_porosity", s.min_porosity, s.min_porosity > 0.0 && s.min_porosity < 1.0, "a porosity in (0, 1)")?;
+    if let DragExponent::Fixed(beta) = s.drag_exponent {
         check(path, "coupling.drag_exponent.fixed", beta, beta >= 0.0 && beta.is_finite(), "a finite exponent >= 0")?;
     }
     check(path, "coupling.output_interval", c.output_interval, c.output_interval >= 0.0 && c.output_interval.is_finite(), "a finite interval (s) >= 0")?;

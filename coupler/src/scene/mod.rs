@@ -18,7 +18,7 @@ mod tests;
 pub use error::CoupledSceneError;
 pub use schema::CouplingSection;
 
-use schema::{CouplingFile, Envelope, FlowFile, ENVELOPE_SECTIONS, OWNED};
+use schema::{Envelope, FlowFile, ENVELOPE_SECTIONS, OWNED};
 use schemas::files::parse_toml;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -62,14 +62,14 @@ impl CoupledScene {
         #[derive(Serialize)]
         struct Resolved<'a> {
             name: &'a str,
-            coupling: CouplingFile,
+            coupling: &'a CouplingSection,
             grains: toml::Table,
             #[serde(skip_serializing_if = "Option::is_none")]
             flow: Option<toml::Table>,
         }
         let resolved = Resolved {
             name: &self.name,
-            coupling: CouplingFile::from(&self.coupling),
+            coupling: &self.coupling,
             grains: without_owned(&self.granular_scene_toml(), "grains"),
             flow: self.fluid_scene_toml().map(|text| without_owned(&text, "flow")),
         };
@@ -172,13 +172,13 @@ impl CoupledScene {
             }
             command[0] = resolve_program(&command[0], source);
         }
-        Ok(Self { name, coupling: c.into(), grains, flow })
+        Ok(Self { name, coupling: c, grains, flow })
     }
 }
 
 /// The fluid scene of `[flow]`: the coupling's step, end time, output interval and gravity set,
 /// validated by the fluid loader and checked against the grains' box and disks.
-fn flow_scene(flow: FlowFile, c: &CouplingFile, grains: &granular::scene::LoadedScene, label: &Path, source: Option<&Path>) -> Result<fluid::scene::LoadedScene, CoupledSceneError> {
+fn flow_scene(flow: FlowFile, c: &CouplingSection, grains: &granular::scene::LoadedScene, label: &Path, source: Option<&Path>) -> Result<fluid::scene::LoadedScene, CoupledSceneError> {
     let g = &grains.scene;
     checks::gravity(label, g.gravity, flow.gravity)?;
     let mut time: fluid::scene::TimeSection = toml::from_str("").expect("every key of a fluid [time] section is optional");

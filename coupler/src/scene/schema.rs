@@ -1,17 +1,17 @@
 //! The coupled scene file's sections (SI units). Defaults live here and are documented, key by
 //! key, in `examples/coupled_reference.toml`.
 
-use fluid::coupling::drag::DragExponent;
-use fluid::coupling::porosity::PorosityMethod;
 use fluid::coupling::CouplingSettings;
 use fluid::scene::{Boundary, DefaultBoundary, FluidSection, MeshSection, NewtonSection};
 use serde::{Deserialize, Serialize};
 
-/// The coupling of a run: its step, the coupling scheme, what the fluid sees of the grains, the
-/// output pace and how the solvers are launched.
-#[derive(Clone, Debug, PartialEq)]
+/// `[coupling]`: the coupling of a run — its step, the coupling scheme, what the fluid sees of the
+/// grains, the output pace and how the solvers are launched. One struct from the scene file down:
+/// the keys of the fluid's [`CouplingSettings`] are written flat in the section and land in
+/// `settings`, which the fluid is given as it is.
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct CouplingSection {
-    /// Coupled step (s): the fluid step and the granular control step.
+    /// Coupled step (s): the `dt` of every STEP command, the one step both solvers advance by.
     pub dt: f64,
     /// Predictor–corrector (Constant et al. 2021): the grains advance with α f₀ + (1 − α) f₁.
     pub predictor_corrector: bool,
@@ -19,7 +19,9 @@ pub struct CouplingSection {
     pub alpha: f64,
     /// The fluid sees a disk of radius r as the volume π r² × volume_scale, in (0, 1].
     pub volume_scale: f64,
-    /// Porosity method, its clamp and the drag exponent.
+    /// Porosity method, its clamp and the drag exponent (keys `porosity`, `min_porosity`,
+    /// `drag_exponent`), with the fluid's defaults.
+    #[serde(flatten)]
     pub settings: CouplingSettings,
     /// Simulated time between the VTK frames of both solvers (s); 0: first and last only.
     pub output_interval: f64,
@@ -27,43 +29,18 @@ pub struct CouplingSection {
     pub startup_timeout: f64,
     /// Command line of an external fluid process instead of the built-in `fluid couple`; a
     /// relative program path (one with a `/`) is resolved against the scene file's folder.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub fluid_command: Option<Vec<String>>,
 }
 
 impl Default for CouplingSection {
     fn default() -> Self {
-        CouplingFile::default().into()
-    }
-}
-
-/// `[coupling]` as written in the file: the keys of [`CouplingSettings`] flattened into it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub(crate) struct CouplingFile {
-    pub dt: f64,
-    pub predictor_corrector: bool,
-    pub alpha: f64,
-    pub volume_scale: f64,
-    pub porosity: PorosityMethod,
-    pub min_porosity: f64,
-    pub drag_exponent: DragExponent,
-    pub output_interval: f64,
-    pub startup_timeout: f64,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub fluid_command: Option<Vec<String>>,
-}
-
-impl Default for CouplingFile {
-    fn default() -> Self {
-        let settings = CouplingSettings::default();
         Self {
             dt: 1e-3,
             predictor_corrector: true,
             alpha: 0.5,
             volume_scale: 1.0,
-            porosity: settings.porosity,
-            min_porosity: settings.min_porosity,
-            drag_exponent: settings.drag_exponent,
+            settings: CouplingSettings::default(),
             output_interval: 0.02,
             startup_timeout: 60.0,
             fluid_command: None,
@@ -71,35 +48,55 @@ impl Default for CouplingFile {
     }
 }
 
-impl From<CouplingFile> for CouplingSection {
-    fn from(c: CouplingFile) -> Self {
-        Self {
-            dt: c.dt,
-            predictor_corrector: c.predictor_corrector,
-            alpha: c.alpha,
-            volume_scale: c.volume_scale,
-            settings: CouplingSettings { porosity: c.porosity, min_porosity: c.min_porosity, drag_exponent: c.drag_exponent },
-            output_interval: c.output_interval,
-            startup_timeout: c.startup_timeout,
-            fluid_command: c.fluid_command,
-        }
-    }
+/// The keys of `[coupling]`, in file order. serde's `flatten` cannot be combined with
+/// `deny_unknown_fields`, so the section is read key by key: an unknown key is refused by name
+/// (with the list of these), and every value is read in place, so that an error names its key
+/// path and line as for the derived sections.
+#[derive(Deserialize)]
+#[serde(field_identifier, rename_all = "snake_case")]
+enum CouplingKey {
+    Dt,
+    PredictorCorrector,
+    Alpha,
+    VolumeScale,
+    Porosity,
+    MinPorosity,
+    DragExponent,
+    OutputInterval,
+    StartupTimeout,
+    FluidCommand,
 }
 
-impl From<&CouplingSection> for CouplingFile {
-    fn from(c: &CouplingSection) -> Self {
-        Self {
-            dt: c.dt,
-            predictor_corrector: c.predictor_corrector,
-            alpha: c.alpha,
-            volume_scale: c.volume_scale,
-            porosity: c.settings.porosity,
-            min_porosity: c.settings.min_porosity,
-            drag_exponent: c.settings.drag_exponent,
-            output_interval: c.output_interval,
-            startup_timeout: c.startup_timeout,
-            fluid_command: c.fluid_command.clone(),
+impl<'de> Deserialize<'de> for CouplingSection {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct Section;
+        impl<'de> serde::de::Visitor<'de> for Section {
+            type Value = CouplingSection;
+
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a [coupling] table")
+            }
+
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<CouplingSection, A::Error> {
+                let mut c = CouplingSection::default();
+                while let Some(key) = map.next_key()? {
+                    match key {
+                        CouplingKey::Dt => c.dt = map.next_value()?,
+                        CouplingKey::PredictorCorrector => c.predictor_corrector = map.next_value()?,
+                        CouplingKey::Alpha => c.alpha = map.next_value()?,
+                        CouplingKey::VolumeScale => c.volume_scale = map.next_value()?,
+                        CouplingKey::Porosity => c.settings.porosity = map.next_value()?,
+                        CouplingKey::MinPorosity => c.settings.min_porosity = map.next_value()?,
+                        CouplingKey::DragExponent => c.settings.drag_exponent = map.next_value()?,
+                        CouplingKey::OutputInterval => c.output_interval = map.next_value()?,
+                        CouplingKey::StartupTimeout => c.startup_timeout = map.next_value()?,
+                        CouplingKey::FluidCommand => c.fluid_command = Some(map.next_value()?),
+                    }
+                }
+                Ok(c)
+            }
         }
+        deserializer.deserialize_map(Section)
     }
 }
 
@@ -110,7 +107,7 @@ pub(crate) struct Envelope {
     #[serde(default)]
     pub name: Option<String>,
     #[serde(default)]
-    pub coupling: CouplingFile,
+    pub coupling: CouplingSection,
     pub grains: granular::scene::Scene,
     #[serde(default)]
     pub flow: Option<FlowFile>,

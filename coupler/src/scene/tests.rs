@@ -121,7 +121,7 @@ fn the_reference_states_every_coupling_key_at_its_default() {
     assert_eq!(CoupledScene::load(&path).unwrap().coupling, CouplingSection::default());
     let raw: toml::Table = toml::from_str(&text).unwrap();
     let documented = raw["coupling"].as_table().unwrap();
-    let every = toml::Table::try_from(CouplingFile { fluid_command: Some(vec!["x".into()]), ..CouplingFile::default() }).unwrap();
+    let every = toml::Table::try_from(CouplingSection { fluid_command: Some(vec!["x".into()]), ..CouplingSection::default() }).unwrap();
     for key in every.keys() {
         assert!(documented.contains_key(key) || text.contains(&format!("# {key} = ")), "coupling.{key} is not documented");
     }
@@ -134,6 +134,19 @@ fn unknown_keys_are_refused_in_every_section() {
     assert_error(&with("grain_density = 1840.0", "colour = 1"), "grains.materials.colour", &["unknown field"]);
     assert_error(&with("default_boundary = \"no_slip\"", "colour = 1"), "flow.colour", &["unknown field"]);
     assert_error(&with("viscosity = 1e-3", "colour = 1"), "flow.fluid.colour", &["unknown field"]);
+}
+
+#[test]
+fn the_fluid_coupling_keys_are_read_in_place() {
+    // porosity, min_porosity and drag_exponent land in the fluid's CouplingSettings; their errors
+    // name the key and the line as those of the other keys do.
+    assert_error(&with("dt = 1e-3", "min_porosity = \"x\""), "coupling.min_porosity", &["expected f64", "line 4"]);
+    assert_error(&with("dt = 1e-3", "porosity = \"lumpy\""), "coupling.porosity", &["unknown variant `lumpy`", "line 4"]);
+    assert_error(&with("dt = 1e-3", "drag_exponent = { fixd = 1.8 }"), "coupling.drag_exponent", &["unknown variant `fixd`", "line 4"]);
+    assert_error(&with("dt = 1e-3", "colour = 1"), "coupling.colour", &["expected one of `dt`", "`min_porosity`", "`fluid_command`", "line 4"]);
+    let scene = CoupledScene::from_text(&with("dt = 1e-3", "porosity = \"exact\"\nmin_porosity = 0.3\ndrag_exponent = { fixed = 1.8 }"), "case.toml").unwrap();
+    let expected = fluid::coupling::CouplingSettings { porosity: fluid::coupling::porosity::PorosityMethod::Exact, min_porosity: 0.3, drag_exponent: DragExponent::Fixed(1.8) };
+    assert_eq!(scene.coupling.settings, expected);
 }
 
 #[test]

@@ -225,17 +225,11 @@ pub struct NewtonSection {
 /// Default of `newton.jacobian_reuse`.
 pub const DEFAULT_JACOBIAN_REUSE: f64 = 0.05;
 
-/// Default of `newton.tolerance`. Measured on the coupled bench's immersed column (1,872
-/// triangles, Δt = 1e-3 s, first 20 steps, 39 solves, each carried on to 1e-8 and compared with
-/// the iterate where the looser tolerance stops): at 1e-5 within 8.3e-8 m/s in velocity and
-/// 5.6e-4 Pa in pressure (1e-6: 1.7e-8 m/s, 2.4e-5 Pa; 1e-4: 1.2e-6 m/s, 5.0e-3 Pa), with max |v|
-/// 2.9e-2 m/s and a step's change up to 2.8e-3 m/s. On the grains that is a relative error of
-/// about 1e-5 in drag (slip velocities ~1e-2 m/s) and in −V∇p (∇p error ~0.1 Pa/m against
-/// ρg = 9.8e3 Pa/m), a thousand times below the grains' own contact-solve tolerance (1 % of their
-/// rms velocity, `granular::dynamics::solver::RELATIVE_RESIDUAL`). The modified Newton iteration
-/// contracts ‖R‖ by about 500 per iteration there, and 1e-6 sat just below the second iterate:
-/// 3.06 Newton iterations per solve against 3.63 at 1e-6 (4.78 at 1e-8). Every test passes
-/// unchanged with it.
+/// Default of `newton.tolerance`: tight enough that the error it leaves in the drag and in the
+/// pressure force −V∇p on the grains stays far below the grains' own contact-solve tolerance (1 %
+/// of their rms velocity, `granular::dynamics::solver::RELATIVE_RESIDUAL`), and no tighter: the
+/// modified Newton iteration contracts the residual by orders of magnitude per iteration, so a
+/// tighter tolerance costs whole extra iterations for an error the grains cannot feel.
 pub const DEFAULT_NEWTON_TOLERANCE: f64 = 1e-5;
 
 impl Default for NewtonSection {

@@ -16,8 +16,13 @@ pub enum SolverMethod {
     Sweep,
 }
 
+/// The `[solver]` section of a scene, as the contact solve and the world read it (one struct from
+/// the scene file down; defaults in [`SolverSettings::default`], documented key by key in
+/// `examples/reference.toml`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct SolverSettings {
+    /// `queue` (Constant et al. 2018) or `sweep` (plain non-linear Gauss–Seidel).
     pub method: SolverMethod,
     /// Geometric tolerance (m): gaps within ±tolerance/2 count as closed and the solve stops when
     /// every contact's law holds to (tolerance/2)/Δt in velocity, so that no interpenetration at the
@@ -25,33 +30,35 @@ pub struct SolverSettings {
     pub tolerance: f64,
     /// Work cap: at most this many local solves per contact before reporting non-convergence.
     pub max_work_per_contact: usize,
+    /// Alert distance (m) of the broad phase; `None`: the largest disk radius (the scene builder
+    /// gives the world the resolved value).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub alert_distance: Option<f64>,
+    /// A non-converged sub-step is redone as two half steps, at most this many times in a row
+    /// (the world's sub-step loop reads it).
+    pub max_halvings: u32,
     /// Fraction of the velocity tolerance (tolerance/2)/Δt that a contact's normal drift may
     /// reach before the contact is relaxed again (its tangential drift may reach the whole
     /// tolerance); in (0, 1]. Queue only (a sweep stops once no relative velocity changes by more
     /// than the tolerance). See [`NORMAL_RESIDUAL`].
-    #[serde(default = "default_normal_residual")]
     pub normal_residual: f64,
     /// Relative accuracy η of the normal law: the normal residual is held to η times the RMS
     /// speed of the grains, within [`REST_RESIDUAL`] and `normal_residual` times the velocity
     /// tolerance; ≥ 0 (0: always `normal_residual`). See [`RELATIVE_RESIDUAL`].
-    #[serde(default = "default_relative_residual")]
     pub relative_residual: f64,
 }
 
-impl SolverSettings {
-    /// `method` to `tolerance` (m) within `max_work_per_contact`, with the default normal
-    /// residual bounds ([`NORMAL_RESIDUAL`], [`RELATIVE_RESIDUAL`]).
-    pub fn new(method: SolverMethod, tolerance: f64, max_work_per_contact: usize) -> Self {
-        Self { method, tolerance, max_work_per_contact, normal_residual: NORMAL_RESIDUAL, relative_residual: RELATIVE_RESIDUAL }
+impl Default for SolverSettings {
+    fn default() -> Self {
+        Self { method: SolverMethod::Queue, tolerance: 1e-6, max_work_per_contact: 300, alert_distance: None, max_halvings: 4, normal_residual: NORMAL_RESIDUAL, relative_residual: RELATIVE_RESIDUAL }
     }
 }
 
-fn default_normal_residual() -> f64 {
-    NORMAL_RESIDUAL
-}
-
-fn default_relative_residual() -> f64 {
-    RELATIVE_RESIDUAL
+impl SolverSettings {
+    /// `method` to `tolerance` (m) within `max_work_per_contact`, the other keys at their defaults.
+    pub fn new(method: SolverMethod, tolerance: f64, max_work_per_contact: usize) -> Self {
+        Self { method, tolerance, max_work_per_contact, ..Self::default() }
+    }
 }
 
 /// What one contact solve did.
@@ -139,45 +146,33 @@ fn relax_one<const FRICTION: bool>(c: &mut Contact, bodies: &mut Bodies) -> f64 
 }
 
 /// A contact whose normal impulse increment has changed sign this many times in a row is
-/// oscillating, and is under-relaxed by RELAXATION for the rest of the solve (were it released at
-/// its first same-sign increment, which the half step itself causes, two sliding contacts between
-/// the same two grains can cycle for ever: seen in the coupled bench at 1,623 contacts).
+/// oscillating, and is under-relaxed by RELAXATION for the rest of the solve. The damping sticks:
+/// the half step itself gives a same-sign increment, and a contact released at its first one can
+/// cycle for ever with another sliding contact between the same two grains.
 const OSCILLATING_AFTER: u8 = 4;
 const RELAXATION: f64 = 0.5;
 
-/// Default of [`SolverSettings::normal_residual`]. Normal residuals add up coherently along the
-/// load paths of a pile (all contacts of a column under gravity lag the same way), so a pile whose
-/// every contact sits near the full tolerance keeps a whole-pile motion of about
-/// L (tolerance/2)/Δt over L layers; tangential residuals do not stack that way. Measured with 1:
-/// the 8-row heap of tests/physics.rs rests at KE/m 3.2e-5 J/kg (its bound 3.2e-5, the previous
-/// bound-based rule 2.2e-6) and the bench's settled 3k-disk pile needs 86 local solves per
-/// contact at Δt = 1e-3 s; with 1/2: 6.1e-6 J/kg and 4.8, at no extra cost in the coupled bench.
-/// The stop stays within the tolerance: this only queues contacts earlier.
-///
-/// Deep piles still do not rest at 1/2 alone ([`RELATIVE_RESIDUAL`]).
+/// Default of [`SolverSettings::normal_residual`]: a contact is relaxed again once its normal
+/// drift reaches half the velocity tolerance. Normal residuals add up coherently along the load
+/// paths of a pile (every contact of a column under gravity lags the same way), so at the full
+/// tolerance a pile at rest keeps a whole-pile motion of about L (tolerance/2)/Δt over L layers;
+/// tangential residuals do not stack that way. This only queues contacts earlier: the stop stays
+/// within the tolerance. Deep piles also need [`RELATIVE_RESIDUAL`] to rest.
 pub const NORMAL_RESIDUAL: f64 = 0.5;
 
 /// Default of [`SolverSettings::relative_residual`]: the normal residual allowed in a solve is
 /// η v_rms, v_rms = (Σ (m u² + I ω²) / Σ m)^½ over the grains as they enter it, clamped to
 /// [`REST_RESIDUAL`] and [`NORMAL_RESIDUAL`] times (tolerance/2)/Δt — a relative criterion with an
-/// absolute floor, as in LMGC90's quadratic-mean convergence test. A fixed fraction cannot serve
-/// both regimes. At 1/2 a lattice pile of 3k disks (60 layers) never comes to rest: it keeps
-/// bouncing at KE/m 3e-5 to 2e-4 J/kg with grains leaving their supports at up to 4e-2 m/s, for
-/// the whole second it was run, at 7 local solves per contact and step (10k disks: 14); the
-/// errors add up along its load paths and open contacts. At a fixed 0.03 both piles rest, but the
-/// study's A = 2 dry collapse costs 161 s instead of 18.8 s: in a dense flow the queue converges
-/// slowly towards a tight tolerance, and needs no more accuracy than a small fraction of the flow's
-/// speed. With η = 0.01 (measured, Δt = 2.5e-4 s): both piles rest within 0.1 s (KE/m 1e-9 to
-/// 2e-7 J/kg) at 1.01-1.1 local solves per contact and step, and the A = 2 collapse takes 17.5 s
-/// (preparation 19.5 s) against 18.8 s (27.4 s) at a fixed 1/2, run one after the other. Its
-/// price is in slower flows: the A = 1 collapse takes 5.6 s against 4.0 s (53.5 M local solves
-/// against 38.2 M), and the immersed collapse of the coupled bench needs 2.86 local solves per
-/// contact and sub-step against 2.32 (grains 4.9-5.5 ms per step against 4.2-4.4). η = 0.03
-/// leaves the 10k pile bouncing.
+/// absolute floor, as in LMGC90's quadratic-mean convergence test. No fixed fraction serves both
+/// regimes: a deep pile rests only with a tight residual (its errors add up along its load paths
+/// and open contacts), while the queue converges slowly towards a tight tolerance in a dense flow,
+/// which needs no more accuracy than a small fraction of its speed. η = 0.01 lets deep piles rest
+/// and keeps dense collapses fast; it costs more local solves in slow flows, and 0.03 is too loose
+/// for the deepest bench pile.
 pub const RELATIVE_RESIDUAL: f64 = 0.01;
 
-/// The floor of the normal residual, as a fraction of the velocity tolerance: the value at which
-/// the 3k- and 10k-disk lattice piles rest (KE/m 1e-9 J/kg); 0.1 leaves the 3k pile at 1e-5 J/kg.
+/// The floor of the normal residual, as a fraction of the velocity tolerance: tight enough for the
+/// deep lattice piles of the solver bench (3k and 10k disks) to come to rest; 0.1 is not.
 pub const REST_RESIDUAL: f64 = 0.03;
 
 /// The normal residual (m/s) the queue allows in this solve ([`RELATIVE_RESIDUAL`]), from the
@@ -206,14 +201,9 @@ fn normal_residual(bodies: &Bodies, tol_velocity: f64, settings: &SolverSettings
 /// of a grain say, from counting twice.)
 ///
 /// The first sweep is the queue's first pass without its bookkeeping: a warm-started contact
-/// usually needs its one relaxation and no more, and the drift bookkeeping of a relaxation (its
-/// bodies' every other contact) costs several times the local solve itself (measured on the
-/// bench's settled 3k pile at Δt = 1e-3 s, `cargo bench -p granular --bench solver`, old and new
-/// run in turn: 90.5 ns per local solve at 1.235 local solves per contact with every relaxation
-/// booked, 57-83 ns at 1.174 with the sweep first; a plain sweep's local solve costs 27-29 ns). In
-/// a flow most of the work is in the queue, and the sweep saves little: the coupled bench's grains
-/// took 7.1-7.7 ms per step against 6.3-7.0 ms (the queue in forward order after the sweep:
-/// 6.7-6.9 ms, but 1.92 local solves per contact on the settled pile).
+/// usually needs its one relaxation and no more, and booking a relaxation's drifts (its bodies'
+/// every other contact) costs several times the local solve itself. In a flow most of the work is
+/// in the queue, where the sweep saves little.
 fn relax_queue<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodies, tol: f64, tol_normal: f64, cap: u64) -> SolveReport {
     let adjacency = Adjacency::new(contacts, bodies);
     let mut solution = vec![[0.0f64; 2]; contacts.len()];
@@ -288,10 +278,8 @@ const QUEUED: [f64; 2] = [f64::NAN, f64::NAN];
 /// The drift `drift` a contact keeps while its normal impulse is `impulse_n`: as it is, or for an
 /// open contact (P_n = 0) with a NaN tangential part. An open contact's law, P = 0 with
 /// u_free,n ≥ 0, holds whatever its tangential velocity, so only its normal drift can queue it
-/// again (a NaN tangential drift never does). Queued on its tangential drift as well, it was
-/// relaxed to no change: over 50 grain predictions of the coupled bench's scene from five fixed
-/// states, 1.67 M local solves instead of 1.96 M, and 3.43-4.82 ms per prediction against
-/// 3.84-5.26 ms (medians of 7 runs in turn: 3.73 and 4.35 ms).
+/// again (a NaN tangential drift never does): queued on its tangential drift as well, it would be
+/// relaxed to no change.
 #[inline]
 fn kept_drift(drift: [f64; 2], impulse_n: f64) -> [f64; 2] {
     if impulse_n == 0.0 { [drift[0], f64::NAN] } else { drift }
@@ -325,9 +313,8 @@ fn sweep_once<const FRICTION: bool>(contacts: &mut [Contact], bodies: &mut Bodie
 /// ΔU_c = U_c − `solution[c]` (the later updates of the sweep moved its bodies), and the FIFO of
 /// the contacts whose drift exceeds the tolerances, in reverse contact order: the sweep's last
 /// contacts are the freshest, and a backward pass after the forward sweep (a symmetric
-/// Gauss–Seidel) converges faster — on the bench's settled 3k pile at Δt = 1e-3 s, 1.17 local
-/// solves per contact against 1.92 in contact order. Returns the queue and the drifts ([`QUEUED`]
-/// for the queued contacts).
+/// Gauss–Seidel) converges faster than one in contact order. Returns the queue and the drifts
+/// ([`QUEUED`] for the queued contacts).
 fn queue_drifting<const FRICTION: bool>(contacts: &[Contact], bodies: &Bodies, solution: &[[f64; 2]], tol: f64, tol_normal: f64) -> (VecDeque<u32>, Vec<[f64; 2]>) {
     let mut queue = VecDeque::new();
     let mut drift = vec![[0.0f64; 2]; contacts.len()];

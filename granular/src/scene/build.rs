@@ -1,7 +1,6 @@
 //! From a scene to a world ready for the collapse: walls, gate and grains.
 
 use super::{LoadedScene, Scene, SceneError};
-use crate::dynamics::SolverSettings;
 use crate::geometry::{disk_disk, Vec2};
 use crate::output::packing::{PackedGrain, Packing};
 use crate::pipeline::{FrictionTable, World, WorldSettings};
@@ -23,11 +22,12 @@ pub struct Prepared {
     pub stages: Vec<super::PreparationStage>,
 }
 
-/// World settings and friction table of a scene; `max_radius` fills the default alert distance.
+/// World settings and friction table of a scene: its `[solver]` section as it is, with the
+/// alert distance resolved (`max_radius` by default) and the sub-step rule of `[time]`.
 pub fn world_settings(scene: &Scene, max_radius: f64) -> (WorldSettings, FrictionTable) {
-    let s = &scene.solver;
+    let s = scene.solver;
     let settings = WorldSettings {
-        solver: SolverSettings { method: s.method, tolerance: s.tolerance, max_work_per_contact: s.max_work_per_contact, normal_residual: s.normal_residual, relative_residual: s.relative_residual },
+        solver: s,
         alert_distance: s.alert_distance.unwrap_or(max_radius),
         max_halvings: s.max_halvings,
         max_displacement_fraction: scene.time.max_displacement,
@@ -59,7 +59,7 @@ pub fn world_from_packing(scene: &Scene, packing: &Packing, gate_x: f64, wall_he
     }
     // The list is stale (grains were added): its first rebuild keeps these forces for the pairs
     // it finds. From zero instead, a column at rest must rebuild the network that holds its
-    // weight through every layer (the coupled bench's first step: 1.4 M local solves, 170 ms).
+    // weight through every layer, at many times the cost of a later step.
     world.broad.candidates = packing.candidates();
     (world, gate)
 }

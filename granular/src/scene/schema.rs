@@ -2,7 +2,7 @@
 //! documented, key by key, in `examples/reference.toml`.
 
 use super::SceneError;
-use crate::dynamics::SolverMethod;
+use crate::dynamics::SolverSettings;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -17,8 +17,9 @@ pub struct Scene {
     pub gravity: [f64; 2],
     #[serde(default)]
     pub time: TimeSection,
+    /// The contact solve's settings, read by the solver as they are written here.
     #[serde(default)]
-    pub solver: SolverSection,
+    pub solver: SolverSettings,
     pub materials: Materials,
     #[serde(rename = "box")]
     pub domain: BoxSection,
@@ -63,33 +64,6 @@ impl TimeSection {
 impl Default for TimeSection {
     fn default() -> Self {
         Self { dt: 1e-3, max_time: 5.0, min_time: 0.1, rest_energy: 1e-5, min_substeps: 1, max_displacement: 0.125 }
-    }
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SolverSection {
-    /// `queue` (Constant et al. 2018) or `sweep` (plain non-linear Gauss–Seidel).
-    pub method: SolverMethod,
-    /// Geometric tolerance on interpenetration (m).
-    pub tolerance: f64,
-    /// Work cap per sub-step, in local solves per contact.
-    pub max_work_per_contact: usize,
-    /// Alert distance (m); default: the largest disk radius.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub alert_distance: Option<f64>,
-    /// A non-converged sub-step is redone as two half steps, at most this many times in a row.
-    pub max_halvings: u32,
-    /// Fraction of the velocity tolerance a contact's normal residual may reach, in (0, 1]
-    /// ([`crate::dynamics::NORMAL_RESIDUAL`]).
-    pub normal_residual: f64,
-    /// Relative accuracy of the normal law, ≥ 0 ([`crate::dynamics::RELATIVE_RESIDUAL`]).
-    pub relative_residual: f64,
-}
-
-impl Default for SolverSection {
-    fn default() -> Self {
-        Self { method: SolverMethod::Queue, tolerance: 1e-6, max_work_per_contact: 300, alert_distance: None, max_halvings: 4, normal_residual: crate::dynamics::NORMAL_RESIDUAL, relative_residual: crate::dynamics::RELATIVE_RESIDUAL }
     }
 }
 
