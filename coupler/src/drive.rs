@@ -258,7 +258,7 @@ impl Driver<'_> {
     fn lead(&mut self, quiet: bool) -> Result<Outcome, CoupleError> {
         let g = &self.scene.grains.scene.time;
         let c = &self.scene.coupling;
-        let criterion = g.rest_criterion();
+        let criterion = self.scene.rest_criterion();
         let bar = crate::progress::bar(quiet, g.max_time);
         let mut state = self.particles(0)?;
         let mut outcome = Outcome::default();
@@ -280,8 +280,8 @@ impl Driver<'_> {
             // while the solvers work on this step, and this step's chunk starts with the command,
             // logged at the time it was sent.
             self.link.send_command(command)?;
-            // Let a solver that polls for this command on our core run before the compression:
-            // without this, a third of the fluid's STEPs reached it 0.3 ms late (default scene).
+            // Let a solver that polls for this command on our core run before the compression,
+            // which would otherwise delay the command's delivery.
             std::thread::yield_now();
             self.record(Recorder::end_step)?;
             self.record(|r| r.record_command(&command, sent_ns))?;

@@ -3,10 +3,9 @@
 //! The solvers of a coupled step take turns (§4.2: the fluid computes while the grains wait, and
 //! the other way round), so one CPU can carry both. Sharing it keeps that CPU busy through every
 //! hand-over, where solvers on CPUs of their own each leave theirs idle half of the step; on a
-//! VM an idle vCPU is given back to the host, and the solver that wakes on it computes slower.
-//! Measured on the coupled bench scene (2 vCPUs), three alternating runs of each: 10.56-12.10 ms
-//! per step scheduled freely, 10.07-10.17 ms with both solvers on one CPU and the coupler on the
-//! other, with bit-identical messages.
+//! VM an idle vCPU is given back to the host, and the solver that wakes on it computes slower
+//! (the measured effect is in docs/performance.md). Placement changes timing only, never a
+//! message.
 
 use std::collections::BTreeMap;
 

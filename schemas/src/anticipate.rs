@@ -1,10 +1,9 @@
 //! Waiting for a peer without paying the wake-up of an idle core (docs/protocol.md, "Waiting").
 //!
 //! A participant that sleeps on its event listener for the milliseconds a peer computes lets its
-//! core go idle, and on this kind of machine (a VM with 2 cores) waking an idle core costs about
-//! 90 µs at the median and up to milliseconds in the tail (measured with a ping-pong of two
-//! processes: 4 µs when the sleeper slept a few µs, 90 µs when it slept 3 ms, 10 µs when it
-//! spins instead). A coupled step has five such hand-overs on its critical path. Spinning for the
+//! core go idle, and on a virtual machine waking an idle core costs tens of microseconds at the
+//! median and up to milliseconds in the tail (measured in docs/performance.md), against a few
+//! for a core that polls. A coupled step has five such hand-overs on its critical path. Spinning for the
 //! whole wait would burn a core that a computing process may need (three processes, two cores).
 //!
 //! A coupled step repeats the same waits in the same order, so each wait is keyed by its position

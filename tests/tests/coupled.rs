@@ -236,7 +236,8 @@ fn placed_run(placement: &str) -> (Vec<usize>, std::collections::BTreeMap<String
         let coupler_cpus = allowed_cpus(coupler.id());
         for pid in &running {
             let cpus = allowed_cpus(*pid);
-            if !cpus.is_empty() {
+            // A child still named `coupler` is between fork and exec: not a solver yet.
+            if !cpus.is_empty() && command_name(*pid) != "coupler" {
                 solvers.insert(command_name(*pid), cpus);
                 own = coupler_cpus.clone();
             }
