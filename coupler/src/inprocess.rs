@@ -163,8 +163,8 @@ impl Coupled {
 pub fn run_in_process(scene: &CoupledScene, out: &Path, mut on_step: impl FnMut(&Coupled)) -> Result<(Outcome, Coupled), InProcessError> {
     let started = Instant::now();
     let mut coupled = Coupled::initialize(scene, out)?;
-    let (g, c) = (&scene.grains.scene.time, &scene.coupling);
-    let criterion = g.rest_criterion();
+    let c = &scene.coupling;
+    let criterion = scene.rest_criterion();
     let rest = loop {
         let w = &coupled.grains.world;
         if let Some(rest) = criterion.stop(w.time, w.specific_kinetic_energy()) {

@@ -4,7 +4,7 @@
 //! `--sides 99,172`: only these n × n meshes.
 
 use fluid::boundary::{BoundaryCondition, Condition};
-use fluid::element::Physics;
+use fluid::element::Properties;
 use fluid::mesh::rectangle;
 use fluid::solver::{Fluid, NewtonSettings};
 use serde_json::json;
@@ -17,7 +17,7 @@ fn cavity(n: usize, re: f64, iterations: usize) -> Fluid {
         BoundaryCondition { boundary: 1, condition: Condition::Velocity([0.0, 0.0]) },
         BoundaryCondition { boundary: 2, condition: Condition::Velocity([0.0, 0.0]) },
     ];
-    let physics = Physics { rho: 1.0, eta: 1.0 / re, gravity: [0.0, 0.0], dt: 0.01, advection: true, solid_pressure: false };
+    let physics = Properties { rho: 1.0, eta: 1.0 / re, gravity: [0.0, 0.0], advection: true, solid_pressure: false };
     Fluid::initialize(rectangle([0.0, 0.0], 1.0, 1.0, n, n), physics, NewtonSettings { max_iterations: iterations, tolerance: 1e-8, absolute: 1e-13, reuse: None }, &bcs).unwrap()
 }
 

@@ -29,16 +29,16 @@ use crate::dual::{Dual, Scalar};
 pub const DOFS: usize = 9;
 pub type D = Dual<DOFS>;
 
-/// Fluid properties and step settings shared by all elements.
+/// The fluid's properties and model switches, as the solver keeps them from step to step. The
+/// time step is not among them: each step is given its own ([`crate::solver::Fluid::advance`]),
+/// and its elements see both as that step's [`Physics`].
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Physics {
+pub struct Properties {
     /// Density (kg/m³) and dynamic viscosity (Pa·s).
     pub rho: f64,
     pub eta: f64,
     /// Gravitational acceleration (m/s²).
     pub gravity: [f64; 2],
-    /// Time step (s); `f64::INFINITY` drops the time derivatives (steady Stokes/Navier–Stokes).
-    pub dt: f64,
     /// Advection on (Navier–Stokes) or off (Stokes).
     pub advection: bool,
     /// The solid phase takes its share (1 − φ)∇p of the pressure gradient (coupled runs): the
@@ -47,6 +47,28 @@ pub struct Physics {
     /// pressure force in the reaction f, but implicit, so the pressure is hydrostatic to
     /// round-off at rest for any porosity, and there is no lag for the explicit coupling to
     /// build it up over the steps.
+    pub solid_pressure: bool,
+}
+
+impl Properties {
+    /// The physics of one step of length `dt` (s).
+    pub fn at_step(&self, dt: f64) -> Physics {
+        Physics { rho: self.rho, eta: self.eta, gravity: self.gravity, dt, advection: self.advection, solid_pressure: self.solid_pressure }
+    }
+}
+
+/// What the elements of one step share: the fluid's [`Properties`] and the step's length. Built
+/// for each step ([`Properties::at_step`]), never stored.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Physics {
+    /// As in [`Properties`].
+    pub rho: f64,
+    pub eta: f64,
+    pub gravity: [f64; 2],
+    /// Time step (s); `f64::INFINITY` drops the time derivatives (steady Stokes/Navier–Stokes).
+    pub dt: f64,
+    /// As in [`Properties`].
+    pub advection: bool,
     pub solid_pressure: bool,
 }
 

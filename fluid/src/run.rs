@@ -44,6 +44,8 @@ enum Breakdown {
 /// succeeds or fails part-way (status `failed: …`).
 pub fn run(loaded: &LoadedScene, options: &RunOptions) -> Result<Summary, RunError> {
     let start = Instant::now();
+    // An unsteady run steps by its scene's time.dt (`None`: a steady run).
+    let step = (!loaded.scene.time.steady).then(|| loaded.scene.time_step(&loaded.label)).transpose()?;
     let mut fluid = loaded.build()?;
     let out = &options.out;
     std::fs::create_dir_all(out).map_err(|source| RunError::Io { path: out.clone(), source })?;
@@ -55,14 +57,15 @@ pub fn run(loaded: &LoadedScene, options: &RunOptions) -> Result<Summary, RunErr
     let mut tally = Tally::default();
     let one = loaded.scene.newton.iterations == NewtonMode::One;
     let mut steady = None;
-    let outcome = if loaded.scene.time.steady {
-        let result = run_steady(loaded, &mut fluid, &mut tally, options.quiet);
-        if let Ok(figures) = &result {
-            steady = Some(*figures);
+    let outcome = match step {
+        None => {
+            let result = run_steady(loaded, &mut fluid, &mut tally, options.quiet);
+            if let Ok(figures) = &result {
+                steady = Some(*figures);
+            }
+            result.map(|f| if f.reached { "steady" } else { "max_steps" })
         }
-        result.map(|f| if f.reached { "steady" } else { "max_steps" })
-    } else {
-        run_unsteady(loaded, &mut fluid, &mut vtk, &mut tally, one, options.quiet).map(|()| "completed")
+        Some(dt) => run_unsteady(loaded, dt, &mut fluid, &mut vtk, &mut tally, one, options.quiet).map(|()| "completed"),
     };
     let status = match &outcome {
         Ok(status) => status.to_string(),
@@ -134,11 +137,10 @@ impl Tally {
     }
 }
 
-/// Backward-Euler steps of `time.dt` to `time.end_time` (the last one shortened to land on it),
-/// with a frame every `output.interval`.
-fn run_unsteady(loaded: &LoadedScene, fluid: &mut Fluid, vtk: &mut VtkSeries, tally: &mut Tally, one: bool, quiet: bool) -> Result<(), Breakdown> {
-    let t = &loaded.scene.time;
-    let (dt, end) = (t.dt.unwrap_or(f64::INFINITY), t.end_time.unwrap_or(0.0));
+/// Backward-Euler steps of `dt` (the scene's `time.dt`) to `time.end_time` (the last one
+/// shortened to land on it), with a frame every `output.interval`.
+fn run_unsteady(loaded: &LoadedScene, dt: f64, fluid: &mut Fluid, vtk: &mut VtkSeries, tally: &mut Tally, one: bool, quiet: bool) -> Result<(), Breakdown> {
+    let end = loaded.scene.time.end_time.unwrap_or(0.0);
     let n_steps = ((end / dt) - 1e-9).ceil().max(1.0) as u64;
     let interval = loaded.scene.output.interval;
     let mut next_frame = interval;

@@ -3,7 +3,7 @@
 //! factorised Jacobian across iterations and steps while it still contracts the residual.
 
 use crate::boundary::{BoundaryCondition, BoundaryError, Constraints};
-use crate::element::{Element, ElementData, Physics};
+use crate::element::{Element, ElementData, Properties};
 use crate::mesh::Mesh;
 use crate::system::{dof, LinearError, System};
 use std::time::Instant;
@@ -86,7 +86,7 @@ pub enum FluidError {
 /// pressure p, porosity φ (now and at the previous step), the external force density.
 pub struct Fluid {
     pub mesh: Mesh,
-    pub physics: Physics,
+    pub physics: Properties,
     pub newton: NewtonSettings,
     constraints: Constraints,
     system: System,
@@ -172,7 +172,7 @@ impl Fluid {
 
 impl Fluid {
     /// Sets up the solver on `mesh` with the boundary conditions, at rest, with φ = 1.
-    pub fn initialize(mut mesh: Mesh, physics: Physics, newton: NewtonSettings, conditions: &[BoundaryCondition]) -> Result<Self, FluidError> {
+    pub fn initialize(mut mesh: Mesh, physics: Properties, newton: NewtonSettings, conditions: &[BoundaryCondition]) -> Result<Self, FluidError> {
         mesh.orient_boundary_edges().map_err(FluidError::DanglingEdge)?;
         let mut constraints = Constraints::new(&mesh, conditions)?;
         if !constraints.pressure_level_fixed {
@@ -231,7 +231,7 @@ impl Fluid {
 
     /// One backward-Euler step of length `dt` (`f64::INFINITY`: a steady solve).
     pub fn advance(&mut self, dt: f64) -> Result<StepReport, FluidError> {
-        let physics = Physics { dt, ..self.physics };
+        let physics = self.physics.at_step(dt);
         let n = self.mesh.nodes.len();
         let v_old: Vec<[f64; 2]> = (0..n).map(|m| self.velocity(m)).collect();
         let data: Vec<Element> = self

@@ -4,7 +4,7 @@
 //! controlled, and the same vortex gains energy through the boundary.
 
 use fluid::boundary::{BoundaryCondition, Condition};
-use fluid::element::Physics;
+use fluid::element::Properties;
 use fluid::mesh::rectangle;
 use fluid::solver::{Fluid, NewtonSettings};
 use fluid::system::dof;
@@ -17,7 +17,7 @@ fn vortex_on_open_top(backflow: f64) -> Fluid {
     let bcs = [left, right, bottom].map(|boundary| BoundaryCondition { boundary, condition: wall.clone() });
     let mut bcs = bcs.to_vec();
     bcs.push(BoundaryCondition { boundary: top, condition: Condition::Open { pressure: 0.0, backflow } });
-    let physics = Physics { rho: 1.0, eta: 1e-3, gravity: [0.0, 0.0], dt: 0.02, advection: true, solid_pressure: false };
+    let physics = Properties { rho: 1.0, eta: 1e-3, gravity: [0.0, 0.0], advection: true, solid_pressure: false };
     let mut f = Fluid::initialize(rectangle([0.0, 0.0], 1.0, 1.0, 24, 24), physics, NewtonSettings { max_iterations: 10, tolerance: 1e-10, absolute: 1e-13, reuse: None }, &bcs).unwrap();
     let (centre, a, speed) = ([0.5, 1.0], 0.2, 1.0);
     for m in 0..f.mesh.nodes.len() {

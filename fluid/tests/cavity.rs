@@ -2,7 +2,7 @@
 //! shared/reference/ghia.csv into tests/data/, with its source header; flagged points excluded).
 
 use fluid::boundary::{BoundaryCondition, Condition};
-use fluid::element::Physics;
+use fluid::element::Properties;
 use fluid::mesh::rectangle;
 use fluid::solver::{Fluid, NewtonSettings};
 
@@ -27,7 +27,7 @@ pub fn cavity(re: f64, n: usize) -> (f64, f64) {
         BoundaryCondition { boundary: 1, condition: Condition::Velocity([0.0, 0.0]) },
         BoundaryCondition { boundary: 2, condition: Condition::Velocity([0.0, 0.0]) },
     ];
-    let physics = Physics { rho: 1.0, eta: 1.0 / re, gravity: [0.0, 0.0], dt: 1.0, advection: true, solid_pressure: false };
+    let physics = Properties { rho: 1.0, eta: 1.0 / re, gravity: [0.0, 0.0], advection: true, solid_pressure: false };
     let newton = NewtonSettings { max_iterations: 10, tolerance: 1e-8, absolute: 1e-12, reuse: None };
     let mut f = Fluid::initialize(mesh, physics, newton, &bcs).unwrap();
     let (steps, steady) = f.solve_steady(0.1, 10.0, 1e-8, 400).unwrap();

@@ -273,6 +273,12 @@ fn bad_scenes_exit_with_1_and_a_message() {
     let stderr = text(&output.stderr);
     assert!(stderr.starts_with("error: scene.toml: key `boundary[1].name`: expected one of the mesh's boundaries"), "{stderr}");
 
+    let (out, output) = run_scene("no_dt", &poiseuille().replace("steady = true", "end_time = 1.0"));
+    assert_eq!(output.status.code(), Some(1));
+    let stderr = text(&output.stderr);
+    assert!(stderr.starts_with("error: scene.toml: key `time.dt`: expected a time step (s) > 0: required by `fluid run`"), "{stderr}");
+    assert!(!out.exists(), "no output folder for a scene that cannot run");
+
     let (_, output) = run_scene("syntax", "[fluid\ndensity = 1");
     assert_eq!(output.status.code(), Some(1));
     assert!(text(&output.stderr).starts_with("error: scene.toml: "), "{}", text(&output.stderr));

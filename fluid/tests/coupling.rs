@@ -7,7 +7,7 @@ use fluid::coupling::drag::{DragExponent, DragLaw};
 use fluid::coupling::overlap::disk_triangle_area;
 use fluid::coupling::porosity::{check_sizes, PorosityMethod, SizeCheck};
 use fluid::coupling::{Coupling, CouplingError, CouplingSettings};
-use fluid::element::Physics;
+use fluid::element::Properties;
 use fluid::mesh::{rectangle, Mesh};
 use fluid::solver::{Fluid, NewtonSettings};
 use fluid::system::dof;
@@ -74,7 +74,7 @@ fn test_disks(mesh: &Mesh, random: &mut Random, r_max: f64, scale: f64) -> Vec<D
 /// A water-filled closed unit box on n × n cells, no-slip walls, Δt = 1 ms.
 fn water_box(mesh: Mesh) -> Fluid {
     let bcs: Vec<BoundaryCondition> = (0..4).map(|b| BoundaryCondition { boundary: b, condition: Condition::Velocity([0.0, 0.0]) }).collect();
-    let physics = Physics { rho: RHO, eta: ETA, gravity: G, dt: 1e-3, advection: true, solid_pressure: true };
+    let physics = Properties { rho: RHO, eta: ETA, gravity: G, advection: true, solid_pressure: true };
     Fluid::initialize(mesh, physics, NewtonSettings { max_iterations: 10, tolerance: 1e-10, absolute: 1e-9, reuse: None }, &bcs).unwrap()
 }
 
@@ -359,7 +359,7 @@ fn a_restored_state_replays_the_same_steps() {
     let mesh = rectangle([0.0, 0.0], 1.0, 1.0, 6, 6);
     let mut bcs: Vec<BoundaryCondition> = (0..3).map(|b| BoundaryCondition { boundary: b, condition: Condition::Velocity([0.0, 0.0]) }).collect();
     bcs.push(BoundaryCondition { boundary: 3, condition: Condition::Velocity([1.0, 0.0]) });
-    let physics = Physics { rho: 1.0, eta: 0.01, gravity: G, dt: 0.05, advection: true, solid_pressure: true };
+    let physics = Properties { rho: 1.0, eta: 0.01, gravity: G, advection: true, solid_pressure: true };
     let mut fluid = Fluid::initialize(mesh, physics, NewtonSettings { max_iterations: 2, tolerance: 1e-12, absolute: 1e-14, reuse: None }, &bcs).unwrap();
     let n = fluid.mesh.nodes.len();
     let porosity = |k: usize| (0..n).map(|i| 1.0 - 0.05 * ((i + k) % 5) as f64).collect::<Vec<f64>>();

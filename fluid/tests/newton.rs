@@ -3,7 +3,7 @@
 //! factorisations.
 
 use fluid::boundary::{BoundaryCondition, Condition};
-use fluid::element::Physics;
+use fluid::element::Properties;
 use fluid::mesh::rectangle;
 use fluid::solver::{Fluid, NewtonSettings};
 
@@ -15,7 +15,7 @@ fn spin_up(reuse: Option<f64>) -> Fluid {
         BoundaryCondition { boundary: 1, condition: Condition::Velocity([0.0, 0.0]) },
         BoundaryCondition { boundary: 2, condition: Condition::Velocity([0.0, 0.0]) },
     ];
-    let physics = Physics { rho: 1.0, eta: 1.0 / 400.0, gravity: [0.0, 0.0], dt: 0.02, advection: true, solid_pressure: false };
+    let physics = Properties { rho: 1.0, eta: 1.0 / 400.0, gravity: [0.0, 0.0], advection: true, solid_pressure: false };
     let newton = NewtonSettings { max_iterations: 40, tolerance: 1e-10, absolute: 1e-14, reuse };
     Fluid::initialize(rectangle([0.0, 0.0], 1.0, 1.0, 24, 24), physics, newton, &bcs).unwrap()
 }

@@ -2,7 +2,7 @@
 //! order 2 in L2.
 
 use fluid::boundary::{BoundaryCondition, Condition};
-use fluid::element::Physics;
+use fluid::element::Properties;
 use fluid::mesh::rectangle;
 use fluid::solver::{Fluid, NewtonSettings};
 
@@ -17,7 +17,7 @@ fn poiseuille(n: usize, rho: f64, eta: f64, advection: bool) -> (f64, Fluid) {
         BoundaryCondition { boundary: 0, condition: Condition::Parabolic { max: U_MAX } },
         BoundaryCondition { boundary: 1, condition: Condition::Open { pressure: 0.0, backflow: 1.0 } },
     ];
-    let physics = Physics { rho, eta, gravity: [0.0, 0.0], dt: f64::INFINITY, advection, solid_pressure: false };
+    let physics = Properties { rho, eta, gravity: [0.0, 0.0], advection, solid_pressure: false };
     let newton = NewtonSettings { max_iterations: 20, tolerance: 1e-10, absolute: 1e-12, reuse: None };
     let mut f = Fluid::initialize(mesh, physics, newton, &bcs).unwrap();
     let report = f.advance(f64::INFINITY).unwrap();

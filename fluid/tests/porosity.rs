@@ -2,7 +2,7 @@
 //! changing in time.
 
 use fluid::boundary::{BoundaryCondition, Condition};
-use fluid::element::Physics;
+use fluid::element::Properties;
 use fluid::mesh::{rectangle, Mesh};
 use fluid::solver::{Fluid, NewtonSettings};
 
@@ -13,7 +13,7 @@ fn channel(mesh: Mesh, walls: Condition, inflow: Condition, eta: f64) -> Fluid {
         BoundaryCondition { boundary: 0, condition: inflow },
         BoundaryCondition { boundary: 1, condition: Condition::Open { pressure: 0.0, backflow: 1.0 } },
     ];
-    let physics = Physics { rho: 1.0, eta, gravity: [0.0, 0.0], dt: f64::INFINITY, advection: true, solid_pressure: false };
+    let physics = Properties { rho: 1.0, eta, gravity: [0.0, 0.0], advection: true, solid_pressure: false };
     Fluid::initialize(mesh, physics, NewtonSettings { max_iterations: 30, tolerance: 1e-10, absolute: 1e-13, reuse: None }, &bcs).unwrap()
 }
 
@@ -105,7 +105,6 @@ fn mass_is_conserved_when_the_porosity_changes_in_time() {
     // (the PSPG term vanishes for the constant test function q = 1).
     let mesh = rectangle([0.0, 0.0], 2.0, 1.0, 32, 16);
     let mut f = channel(mesh, Condition::Velocity([0.0, 0.0]), Condition::Parabolic { max: 0.1 }, 0.01);
-    f.physics.dt = 0.01;
     f.newton.tolerance = 1e-12;
     let mut phi = vec![1.0; f.mesh.nodes.len()];
     f.set_initial_porosity(&phi).unwrap();

@@ -346,8 +346,12 @@ fn bad_gmsh_mesh_file() {
 fn unsteady_without_end_time() {
     let path = write_scene("no_end_time", &BASE.replace("steady = true", "steady = false\ndt = 0.1"));
     assert_contains(&error_of(&path), &["key `time.end_time`: expected an end time (s) > 0: required unless time.steady = true, found nothing"]);
+    // Without time.dt an unsteady scene loads (a coupled fluid is given each step's dt), and only
+    // a standalone run refuses it.
     let path = write_scene("no_dt", &BASE.replace("steady = true", "end_time = 1.0"));
-    assert_contains(&error_of(&path), &["key `time.dt`: expected a time step (s) > 0: required unless time.steady = true, found nothing"]);
+    let loaded = LoadedScene::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let message = loaded.scene.time_step(&path).unwrap_err().to_string();
+    assert_contains(&message, &["key `time.dt`: expected a time step (s) > 0: required by `fluid run` unless time.steady = true", "found nothing"]);
     let path = write_scene("negative_dt", &BASE.replace("steady = true", "dt = -0.1\nend_time = 1.0"));
     assert_contains(&error_of(&path), &["key `time.dt`: expected a finite value > 0, found -0.1"]);
     let path = write_scene("steady_with_dt", &BASE.replace("steady = true", "steady = true\ndt = 0.1"));

@@ -2,7 +2,7 @@
 //! cavity on a coarse mesh run without NaNs.
 
 use fluid::boundary::{BoundaryCondition, Condition};
-use fluid::element::Physics;
+use fluid::element::Properties;
 use fluid::mesh::rectangle;
 use fluid::solver::{Fluid, NewtonSettings};
 
@@ -13,7 +13,7 @@ fn cavity(n: usize, eta: f64, advection: bool) -> Fluid {
         BoundaryCondition { boundary: 1, condition: Condition::Velocity([0.0, 0.0]) },
         BoundaryCondition { boundary: 2, condition: Condition::Velocity([0.0, 0.0]) },
     ];
-    let physics = Physics { rho: 1.0, eta, gravity: [0.0, 0.0], dt: 1.0, advection, solid_pressure: false };
+    let physics = Properties { rho: 1.0, eta, gravity: [0.0, 0.0], advection, solid_pressure: false };
     Fluid::initialize(rectangle([0.0, 0.0], 1.0, 1.0, n, n), physics, NewtonSettings { max_iterations: 10, tolerance: 1e-9, absolute: 1e-13, reuse: None }, &bcs).unwrap()
 }
 

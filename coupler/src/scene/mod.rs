@@ -4,10 +4,14 @@
 //! granular scene file (none of the three sections) loads as a dry scene with the default
 //! coupling and `coupling.dt` = its `time.dt`.
 //!
+//! The coupled step has one source, `coupling.dt`, which reaches the solvers only as the `dt` of
+//! each STEP command: `[grains.time] dt` and `[flow.time]` are refused, and neither child scene
+//! carries it (the column preparation has its own step, `column.preparation.dt`).
+//!
 //! The sub-scenes are checked by the solvers' own validation (errors get the section prefix:
 //! `grains.materials.grain_density`); the coupler then writes each child process a standalone
 //! scene ([`CoupledScene::granular_scene_toml`], [`CoupledScene::fluid_scene_toml`]) in which the
-//! keys the coupling owns (step, end time, output interval, gravity) are set.
+//! keys the coupling owns (end time, output interval, gravity) are set.
 
 mod checks;
 mod error;
@@ -29,12 +33,13 @@ pub struct CoupledScene {
     /// Name of the run (default: the file stem); outputs go to `out/<name>`.
     pub name: String,
     pub coupling: CouplingSection,
-    /// The granular scene, with `name`, `time.dt` (= coupling.dt) and `output.interval`
-    /// (= coupling.output_interval) set; its `source` is the envelope's file, so relative packing
-    /// files resolve against the envelope's folder.
+    /// The granular scene, with `name` and `output.interval` (= coupling.output_interval) set; its
+    /// `time.dt`, the control step of a dry `granular run`, plays no part in a coupled run. Its
+    /// `source` is the envelope's file, so relative packing files resolve against the envelope's
+    /// folder.
     pub grains: granular::scene::LoadedScene,
-    /// The fluid scene of an immersed run, with `name`, gravity, `[time]` (dt = coupling.dt,
-    /// end_time = grains.time.max_time) and `output.interval` set; `source` as for `grains`.
+    /// The fluid scene of an immersed run, with `name`, gravity, `time.end_time`
+    /// (= grains.time.max_time, no `time.dt`) and `output.interval` set; `source` as for `grains`.
     pub flow: Option<fluid::scene::LoadedScene>,
 }
 
@@ -77,8 +82,8 @@ impl CoupledScene {
     }
 
     /// A standalone granular scene for the granular process (`granular::scene::LoadedScene::load`
-    /// accepts it): time.dt = coupling.dt, output.interval = coupling.output_interval, the packing
-    /// file's path absolute.
+    /// accepts it): output.interval = coupling.output_interval, the packing file's path absolute.
+    /// The process steps by the STEP commands' dt; the scene's `time.dt` is the dry run's.
     pub fn granular_scene_toml(&self) -> String {
         let mut grains = self.grains.clone();
         if let Some(packing) = &mut grains.scene.packing {
@@ -88,10 +93,17 @@ impl CoupledScene {
     }
 
     /// A standalone fluid scene for the fluid process (`fluid::scene::LoadedScene::load` accepts
-    /// it), with the coupling's `[time]`, output interval and gravity, the mesh file's path
-    /// absolute; `None` for a dry scene.
+    /// it), with the coupling's end time, output interval and gravity and no `time.dt` (the
+    /// process steps by the STEP commands' dt), the mesh file's path absolute; `None` for a dry
+    /// scene.
     pub fn fluid_scene_toml(&self) -> Option<String> {
         self.flow.as_ref().map(fluid::scene::LoadedScene::resolved_toml)
+    }
+
+    /// When the coupled run stops: the grains' rest criterion (`[grains.time]`) checked every
+    /// coupled step.
+    pub fn rest_criterion(&self) -> granular::pipeline::RestCriterion {
+        granular::pipeline::RestCriterion { dt: self.coupling.dt, ..self.grains.scene.time.rest_criterion() }
     }
 
     /// The input files the scene names (scene key, absolute path): the grains' packing and the
@@ -160,7 +172,6 @@ impl CoupledScene {
         checks::coupling(label, &c)?;
         let mut scene = envelope.grains;
         scene.name = Some(name.clone());
-        scene.time.dt = c.dt;
         scene.output.interval = c.output_interval;
         scene.validate(label).map_err(|e| CoupledSceneError::in_grains(label, e))?;
         checks::steps(label, c.dt, scene.time.max_time)?;
@@ -176,13 +187,13 @@ impl CoupledScene {
     }
 }
 
-/// The fluid scene of `[flow]`: the coupling's step, end time, output interval and gravity set,
-/// validated by the fluid loader and checked against the grains' box and disks.
+/// The fluid scene of `[flow]`: the coupling's end time, output interval and gravity set (no
+/// step: the fluid steps by the STEP commands' dt), validated by the fluid loader and checked
+/// against the grains' box and disks.
 fn flow_scene(flow: FlowFile, c: &CouplingSection, grains: &granular::scene::LoadedScene, label: &Path, source: Option<&Path>) -> Result<fluid::scene::LoadedScene, CoupledSceneError> {
     let g = &grains.scene;
     checks::gravity(label, g.gravity, flow.gravity)?;
     let mut time: fluid::scene::TimeSection = toml::from_str("").expect("every key of a fluid [time] section is optional");
-    time.dt = Some(c.dt);
     time.end_time = Some(g.time.max_time);
     let mut scene = fluid::scene::Scene {
         name: g.name.clone(),

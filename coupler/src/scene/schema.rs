@@ -138,7 +138,7 @@ pub(crate) const ENVELOPE_SECTIONS: [&str; 3] = ["coupling", "grains", "flow"];
 /// Keys of the sub-scenes that the coupling sets, and what to do instead.
 pub(crate) const OWNED: [(&str, &str); 7] = [
     ("grains.name", "the run's name is the top-level `name`; move it there"),
-    ("grains.time.dt", "the coupled step is coupling.dt; remove grains.time.dt"),
+    ("grains.time.dt", "the coupled step is coupling.dt, the one step both solvers take (time.dt is the control step of a dry `granular run` only; the column preparation's is column.preparation.dt); remove grains.time.dt"),
     ("grains.output.interval", "both solvers write frames every coupling.output_interval; remove grains.output.interval"),
     ("flow.name", "the run's name is the top-level `name`; move it there"),
     ("flow.time", "the coupled step is coupling.dt and the run ends with the grains (grains.time.max_time); remove [flow.time]"),

@@ -88,7 +88,8 @@ fn every_coupled_example_loads() {
     for file in files {
         let scene = CoupledScene::load(&file).unwrap_or_else(|e| panic!("{e}"));
         assert!(scene.is_immersed(), "{}", file.display());
-        assert_eq!(scene.grains.scene.time.dt, scene.coupling.dt);
+        assert_eq!(scene.flow.as_ref().unwrap().scene.time.dt, None, "the fluid scene carries no step");
+        assert_eq!(scene.rest_criterion().dt, scene.coupling.dt);
     }
 }
 
@@ -157,6 +158,23 @@ fn flow_time_is_refused() {
 #[test]
 fn grains_time_dt_is_refused() {
     assert_error(&format!("{BASE}[grains.time]\ndt = 1e-3\n"), "grains.time.dt", &["coupling.dt"]);
+}
+
+#[test]
+fn the_coupled_step_reaches_neither_child_scene() {
+    let scene = CoupledScene::from_text(&BASE.replace("dt = 1e-3", "dt = 2e-3"), "case.toml").unwrap();
+    assert_eq!((scene.coupling.dt, scene.rest_criterion().dt), (2e-3, 2e-3));
+    // The grains keep the dry run's default control step, which a coupled run never reads, and
+    // prepare their column with its own step.
+    let grains = granular::scene::LoadedScene::from_text(&scene.granular_scene_toml(), "grains.toml").unwrap();
+    let defaults = granular::scene::TimeSection::default();
+    assert_eq!(grains.scene.time.dt, defaults.dt);
+    assert_eq!(grains.scene.column.unwrap().preparation.dt, granular::scene::Preparation::default().dt);
+    let flow = fluid::scene::LoadedScene::from_text(&scene.fluid_scene_toml().unwrap(), "flow.toml").unwrap();
+    assert_eq!(flow.scene.time.dt, None);
+    let resolved: toml::Table = scene.resolved_toml().parse().unwrap();
+    assert!(resolved["grains"].get("time").and_then(|t| t.get("dt")).is_none(), "{resolved}");
+    assert!(resolved["flow"].get("time").is_none(), "{resolved}");
 }
 
 #[test]
@@ -258,13 +276,12 @@ fn child_scenes_round_trip_through_the_solvers_loaders() {
         std::fs::write(&granular_file, scene.granular_scene_toml()).unwrap();
         let grains = granular::scene::LoadedScene::load(&granular_file).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(grains.scene, with_absolute_packing(&scene));
-        assert_eq!(grains.scene.time.dt, scene.coupling.dt);
         let fluid_file = dir.join(format!("{}_fluid.toml", scene.name));
         std::fs::write(&fluid_file, scene.fluid_scene_toml().unwrap()).unwrap();
         let flow = fluid::scene::LoadedScene::load(&fluid_file).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(flow.scene, scene.flow.as_ref().unwrap().scene);
         let t = &flow.scene.time;
-        assert_eq!((t.dt, t.end_time, flow.scene.gravity), (Some(scene.coupling.dt), Some(scene.grains.scene.time.max_time), scene.grains.scene.gravity));
+        assert_eq!((t.dt, t.end_time, flow.scene.gravity), (None, Some(scene.grains.scene.time.max_time), scene.grains.scene.gravity));
         if scene.name == "settling_disk" {
             // The packing (absolute path) and the mesh with its boundaries set up from elsewhere.
             granular::scene::build_world(&grains, &mut |_, _| {}).unwrap_or_else(|e| panic!("{e}"));

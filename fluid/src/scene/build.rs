@@ -4,7 +4,7 @@
 use super::schema::DEFAULT_BACKFLOW;
 use super::{BoundaryType, DefaultBoundary, LoadedScene, NewtonMode, SceneError};
 use crate::boundary::{BoundaryCondition, Condition};
-use crate::element::Physics;
+use crate::element::Properties;
 use crate::mesh::{read_msh, rectangle, Mesh};
 use crate::solver::{Fluid, NewtonSettings};
 
@@ -87,11 +87,10 @@ impl LoadedScene {
         Ok(phi)
     }
 
-    /// Fluid properties; `dt` is the first time step (the pseudo-time step of a steady run).
-    pub fn physics(&self) -> Physics {
+    /// Fluid properties (the step is not one of them: each advance is given its own).
+    pub fn physics(&self) -> Properties {
         let s = &self.scene;
-        let dt = if s.time.steady { s.time.initial_dt } else { s.time.dt.unwrap_or(f64::INFINITY) };
-        Physics { rho: s.fluid.density, eta: s.fluid.viscosity, gravity: s.gravity, dt, advection: s.fluid.advection, solid_pressure: false }
+        Properties { rho: s.fluid.density, eta: s.fluid.viscosity, gravity: s.gravity, advection: s.fluid.advection, solid_pressure: false }
     }
 
     pub fn newton(&self) -> NewtonSettings {

@@ -165,7 +165,8 @@ pub struct TimeSection {
     /// Solve for the steady state (pseudo-transient continuation) instead of a time history.
     #[serde(default)]
     pub steady: bool,
-    /// Unsteady runs: time step (s) and end time (s), both required.
+    /// Unsteady runs: time step (s), required by `fluid run` and absent from the scene of a coupled
+    /// fluid, which steps by its STEP commands' dt; and end time (s), required.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dt: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -274,6 +275,12 @@ impl Scene {
         }
     }
 
+    /// The time step of a standalone unsteady run, `time.dt`: a scene without one can only be
+    /// stepped by a coupler.
+    pub fn time_step(&self, path: &Path) -> Result<f64, SceneError> {
+        self.time.dt.ok_or_else(|| SceneError::invalid(path, "time.dt", "a time step (s) > 0: required by `fluid run` unless time.steady = true (only a coupled fluid, stepped by the coupler's dt, goes without)", "nothing"))
+    }
+
     /// Range checks and keys that must (not) go together; the first violation is reported.
     /// Checks that need the mesh (boundary names, porosity file) are made when the scene is built.
     pub fn validate(&self, path: &Path) -> Result<(), SceneError> {
@@ -351,12 +358,15 @@ impl Scene {
                 ));
             }
         } else {
-            let dt = t.dt.ok_or_else(|| SceneError::invalid(path, "time.dt", "a time step (s) > 0: required unless time.steady = true", "nothing"))?;
-            positive("time.dt", dt)?;
             let end = t.end_time.ok_or_else(|| SceneError::invalid(path, "time.end_time", "an end time (s) > 0: required unless time.steady = true", "nothing"))?;
             positive("time.end_time", end)?;
-            let steps = (end / dt).ceil();
-            check(path, "time.end_time", end, steps <= 1e7, &format!("at most 10⁷ time steps (end_time / dt = {steps:e})"))?;
+            // Optional here: a coupled fluid is given each step's dt; `fluid run` requires it
+            // (Scene::time_step).
+            if let Some(dt) = t.dt {
+                positive("time.dt", dt)?;
+                let steps = (end / dt).ceil();
+                check(path, "time.end_time", end, steps <= 1e7, &format!("at most 10⁷ time steps (end_time / dt = {steps:e})"))?;
+            }
         }
 
         let n = &self.newton;

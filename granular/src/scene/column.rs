@@ -39,7 +39,7 @@ pub fn prepare_column(scene: &Scene, column: &Column, path: &Path, progress: &mu
     let walls = top.max(scene.domain.height);
     let mut packing = Packing { format: FORMAT.into(), version: VERSION, grains, contacts: Vec::new() };
     let criterion = RestCriterion {
-        dt: scene.time.dt,
+        dt: column.preparation.dt,
         rest_energy: scene.time.rest_energy,
         min_duration: scene.time.min_time,
         max_duration: column.preparation.max_settle_time,

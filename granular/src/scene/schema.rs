@@ -40,8 +40,10 @@ fn default_gravity() -> [f64; 2] {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TimeSection {
-    /// Control step (s): in a dry run, the interval at which the sub-step count is chosen and the
-    /// stop criterion is checked; in a coupled run, the fluid step.
+    /// Control step of a dry `granular run` (s): the interval at which the sub-step count is
+    /// chosen and the stop criterion is checked. A coupled run steps by its STEP commands' dt
+    /// (`[coupling] dt`) and never reads it; the column preparation has its own step
+    /// (`column.preparation.dt`).
     pub dt: f64,
     /// Collapse stops at this simulated time at the latest (s).
     pub max_time: f64,
@@ -146,11 +148,15 @@ pub struct Preparation {
     pub fall_energy: f64,
     /// Each settling stage ends at rest (see `time.rest_energy`) or after this time (s).
     pub max_settle_time: f64,
+    /// Control step of the settling stages (s), as `time.dt` is of a dry collapse: the interval
+    /// at which the sub-step count is chosen and rest is checked. Its own key, so that a column
+    /// prepares the same whatever step the collapse then takes, dry or coupled.
+    pub dt: f64,
 }
 
 impl Default for Preparation {
     fn default() -> Self {
-        Self { loose_fraction: 0.4, fill_fraction: 0.75, freeze_rotations: true, fall_energy: 1e-3, max_settle_time: 3.0 }
+        Self { loose_fraction: 0.4, fill_fraction: 0.75, freeze_rotations: true, fall_energy: 1e-3, max_settle_time: 3.0, dt: 1e-3 }
     }
 }
 
@@ -263,6 +269,7 @@ impl Column {
         check(path, "column.preparation.fill_fraction", p.fill_fraction, p.fill_fraction > 0.0 && p.fill_fraction < 0.91, "an area fraction in (0, 0.91)")?;
         positive("column.preparation.max_settle_time", p.max_settle_time)?;
         positive("column.preparation.fall_energy", p.fall_energy)?;
+        positive("column.preparation.dt", p.dt)?;
         let longest = self.grains.iter().map(|g| g.disks).max().unwrap_or(1) as f64 * self.disk_diameter * (1.0 + self.polydispersity);
         check(path, "column.width", self.width, self.width >= 2.0 * longest, &format!("a width of at least two grain lengths ({:.4} m)", 2.0 * longest) as &str)?;
         check(path, "column.width", self.width, self.width < domain.width, &format!("a column narrower than the box (box.width = {} m)", domain.width) as &str)?;
