@@ -4,6 +4,7 @@
 //! service. Units are SI; in 2D a "volume" is an area per metre of depth (m²) and a force is per
 //! metre of depth (N/m).
 
+#[cfg(feature = "transport")]
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bumped whenever a layout, a service or the order of messages changes. Checked in the
@@ -35,8 +36,9 @@ impl Role {
 
 /// State of one disk at the time of its header, as the fluid needs it (88 bytes).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("grainflow::DiskState")]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "transport", derive(ZeroCopySend))]
+#[cfg_attr(feature = "transport", type_name("grainflow::DiskState"))]
 pub struct DiskState {
     /// Centre of the disk (m).
     pub position: [f64; 2],
@@ -64,8 +66,9 @@ pub struct DiskState {
 /// Interaction force of the fluid on one disk, applied at the disk's centre (32 bytes).
 /// The force on the fluid is exactly minus the sum of these.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("grainflow::DiskForce")]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "transport", derive(ZeroCopySend))]
+#[cfg_attr(feature = "transport", type_name("grainflow::DiskForce"))]
 pub struct DiskForce {
     /// Drag with the implicit (Patankar) coefficient (N/m): −γ_eff [(u_p − u_f) + Δt W/m], W the
     /// load m g + F_pressure of a free grain, 0 for a grain held by contacts.
@@ -76,8 +79,9 @@ pub struct DiskForce {
 
 /// Header of a [`DiskState`] slice (40 bytes).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("grainflow::ParticlesHeader")]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "transport", derive(ZeroCopySend))]
+#[cfg_attr(feature = "transport", type_name("grainflow::ParticlesHeader"))]
 pub struct ParticlesHeader {
     /// The state is at the end of step `step - 1`, i.e. at t = `time` (step 0: the initial state).
     pub step: u64,
@@ -102,8 +106,9 @@ pub const PHASE_PREDICTED: u32 = 1;
 
 /// Header of a [`DiskForce`] slice (56 bytes).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("grainflow::ForcesHeader")]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "transport", derive(ZeroCopySend))]
+#[cfg_attr(feature = "transport", type_name("grainflow::ForcesHeader"))]
 pub struct ForcesHeader {
     /// The forces hold over step `step`, from t = `time` to `time` + dt.
     pub step: u64,
@@ -125,8 +130,9 @@ pub struct ForcesHeader {
 
 /// Header of the nodal porosity slice (`f64` per fluid node, 24 bytes).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("grainflow::PorosityHeader")]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "transport", derive(ZeroCopySend))]
+#[cfg_attr(feature = "transport", type_name("grainflow::PorosityHeader"))]
 pub struct PorosityHeader {
     pub step: u64,
     pub time: f64,
@@ -149,8 +155,9 @@ pub const FLAG_PREDICTOR_CORRECTOR: u32 = 4;
 
 /// The coupler's orders (56 bytes).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("grainflow::Command")]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "transport", derive(ZeroCopySend))]
+#[cfg_attr(feature = "transport", type_name("grainflow::Command"))]
 pub struct Command {
     pub protocol_version: u32,
     /// One of `COMMAND_*`.
@@ -181,8 +188,9 @@ pub const MESSAGE_BYTES: usize = 232;
 
 /// A solver's handshake, completion and failure reports (264 bytes).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("grainflow::Status")]
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "transport", derive(ZeroCopySend))]
+#[cfg_attr(feature = "transport", type_name("grainflow::Status"))]
 pub struct Status {
     pub protocol_version: u32,
     /// [`Role`] of the sender.
