@@ -45,6 +45,15 @@ fn failure(name: &str, bytes: &[u8]) -> (MeshError, String) {
     (error, message)
 }
 
+/// Reads each `(name, text, parts)` file, which must fail, and checks that its message names
+/// the file and contains each of `parts`.
+fn assert_failures<'a>(cases: impl IntoIterator<Item = (&'a str, String, Vec<&'a str>)>) {
+    for (name, text, parts) in cases {
+        let (_, message) = failure(&format!("{name}.msh"), text.as_bytes());
+        assert_contains(&message, &parts);
+    }
+}
+
 fn assert_contains(message: &str, parts: &[&str]) {
     for part in parts {
         assert!(message.contains(part), "message lacks {part:?}: {message}");
@@ -108,28 +117,31 @@ impl Binary<'_> {
             }
         }
     }
-    fn nodes(&mut self) {
+    /// The blocks of a `$Nodes` or `$Elements` section: after the section's block count, total
+    /// count and tag range, each block's header (entity dimension, entity tag, a third integer:
+    /// parametric flag or element type, and its count), then `body` for the block's data.
+    fn blocks(&mut self, body: impl Fn(&mut Self, i32, i32, usize)) {
         let blocks = self.size();
         for _ in 0..3 {
             self.size();
         }
         for _ in 0..blocks {
-            let (dim, _, parametric, count) = (self.int(), self.int(), self.int(), self.size());
-            for _ in 0..count {
-                self.size();
-            }
-            for _ in 0..count * (3 + (parametric * dim) as usize) {
-                self.double();
-            }
+            let (dim, _, third, count) = (self.int(), self.int(), self.int(), self.size());
+            body(self, dim, third, count);
         }
     }
+    fn nodes(&mut self) {
+        self.blocks(|binary, dim, parametric, count| {
+            for _ in 0..count {
+                binary.size();
+            }
+            for _ in 0..count * (3 + (parametric * dim) as usize) {
+                binary.double();
+            }
+        });
+    }
     fn elements(&mut self) {
-        let blocks = self.size();
-        for _ in 0..3 {
-            self.size();
-        }
-        for _ in 0..blocks {
-            let (_, _, element_type, count) = (self.int(), self.int(), self.int(), self.size());
+        self.blocks(|binary, _, element_type, count| {
             let nodes = match element_type {
                 15 => 1,
                 1 => 2,
@@ -139,9 +151,9 @@ impl Binary<'_> {
                 other => panic!("test writer: element type {other}"),
             };
             for _ in 0..count * (1 + nodes) {
-                self.size();
+                binary.size();
             }
-        }
+        });
     }
 }
 
@@ -476,10 +488,7 @@ fn other_inconsistencies_are_refused() {
         ("non-planar", edit(&square, "0.5 0.5 0", "0.5 0.5 0.1"), vec!["node 5 has z = 0.1", "planar"]),
         ("tetrahedra", edit(&edit(&square, SQUARE_TRIANGLE_BLOCK, "3 1 4 1\n5 1 2 3 5\n"), SQUARE_TRIANGLES, "5 5 1 8\n"), vec!["volume 1", "type 4 (Tetrahedron 4)"]),
     ];
-    for (name, text, parts) in cases {
-        let (_, message) = failure(&format!("{name}.msh"), text.as_bytes());
-        assert_contains(&message, &parts);
-    }
+    assert_failures(cases);
     // A meshed surface outside every physical group.
     let loose = edit(&square, "2 1 0 1\n5\n0.5 0.5 0\n", "2 1 0 2\n5\n6\n0.5 0.5 0\n2 2 0\n");
     let loose = edit(&loose, "5 5 1 5\n", "5 6 1 6\n");
@@ -499,27 +508,19 @@ fn ascii_syntax_errors_name_section_and_line() {
     assert!(matches!(error, MeshError::Syntax { .. }), "{message}");
     assert_contains(&message, &["$Elements section", &format!("line {}", last_line(cut)), "found end of file"]);
 
-    // Malformed and non-finite numbers.
-    let (_, message) = failure("malformed.msh", edit(&square, "0.5 0.5 0", "0.5 0.5x 0").as_bytes());
-    assert_contains(&message, &["$Nodes section, line 40", "y coordinate", "found \"0.5x\""]);
-    let (_, message) = failure("nan.msh", edit(&square, "0.5 0.5 0", "0.5 nan 0").as_bytes());
-    assert_contains(&message, &["$Nodes section, line 40", "finite number", "found \"nan\""]);
-    let (_, message) = failure("negative-count.msh", edit(&square, "2 1 0 1\n5\n", "2 1 0 -1\n5\n").as_bytes());
-    assert_contains(&message, &["$Nodes section, line 38", "number of nodes in the block (an unsigned integer)", "\"-1\""]);
-    let (_, message) = failure("bad-name.msh", edit(&square, "\"Top\"", "\"Top").as_bytes());
-    assert_contains(&message, &["$PhysicalNames section, line 9", "closing double quote"]);
-    let (_, message) = failure("bad-count.msh", edit(&square, "5 8 1 8\n", "5 9 1 8\n").as_bytes());
-    assert_contains(&message, &["$Elements section", "9 elements, as the section header announces", "found 8 elements"]);
-
-    // Missing end markers.
-    let (_, message) = failure("no-end-nodes.msh", edit(&square, "$EndNodes\n", "").as_bytes());
-    assert_contains(&message, &["$Nodes section, line 41", "expected $EndNodes", "found \"$Elements\""]);
-    let (_, message) = failure("no-end-elements.msh", edit(&square, "$EndElements\n", "").as_bytes());
-    assert_contains(&message, &["$Elements section", "expected $EndElements, found end of file"]);
-    let (_, message) = failure("no-end-comments.msh", edit(&text("square8.msh"), "$EndComments\n", "").as_bytes());
-    assert_contains(&message, &["$Comments section, line 4", "expected $EndComments", "found end of file"]);
-    let (_, message) = failure("no-end-format.msh", edit(&square, "$EndMeshFormat\n", "").as_bytes());
-    assert_contains(&message, &["$MeshFormat section, line 3", "expected $EndMeshFormat", "\"$PhysicalNames\""]);
+    assert_failures([
+        // Malformed and non-finite numbers.
+        ("malformed", edit(&square, "0.5 0.5 0", "0.5 0.5x 0"), vec!["$Nodes section, line 40", "y coordinate", "found \"0.5x\""]),
+        ("nan", edit(&square, "0.5 0.5 0", "0.5 nan 0"), vec!["$Nodes section, line 40", "finite number", "found \"nan\""]),
+        ("negative-count", edit(&square, "2 1 0 1\n5\n", "2 1 0 -1\n5\n"), vec!["$Nodes section, line 38", "number of nodes in the block (an unsigned integer)", "\"-1\""]),
+        ("bad-name", edit(&square, "\"Top\"", "\"Top"), vec!["$PhysicalNames section, line 9", "closing double quote"]),
+        ("bad-count", edit(&square, "5 8 1 8\n", "5 9 1 8\n"), vec!["$Elements section", "9 elements, as the section header announces", "found 8 elements"]),
+        // Missing end markers.
+        ("no-end-nodes", edit(&square, "$EndNodes\n", ""), vec!["$Nodes section, line 41", "expected $EndNodes", "found \"$Elements\""]),
+        ("no-end-elements", edit(&square, "$EndElements\n", ""), vec!["$Elements section", "expected $EndElements, found end of file"]),
+        ("no-end-comments", edit(&text("square8.msh"), "$EndComments\n", ""), vec!["$Comments section, line 4", "expected $EndComments", "found end of file"]),
+        ("no-end-format", edit(&square, "$EndMeshFormat\n", ""), vec!["$MeshFormat section, line 3", "expected $EndMeshFormat", "\"$PhysicalNames\""]),
+    ]);
 }
 
 #[test]
