@@ -4,7 +4,7 @@
 //! truncated log and a corrupted chunk are refused with an error naming the file.
 
 use integration::{binary, settling_scene, run_command, RunOutput, TempDir};
-use schemas::protocol::{PHASE_FINAL, PROTOCOL_VERSION};
+use schemas::protocol::{DiskForce, PHASE_FINAL, PROTOCOL_VERSION};
 use schemas::record::{Log, Message, Recorder, RunMetadata};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -84,6 +84,17 @@ fn chunks(bytes: &[u8]) -> Vec<(usize, usize)> {
     found
 }
 
+/// Rewrites the log `from` to `to` with `alter` applied to the final forces of step `step`.
+fn rewrite_final_forces(from: &Path, to: &Path, step: u64, alter: impl Fn(&mut [DiskForce])) {
+    rewrite(from, to, |m| {
+        if let Message::Forces(h, forces) = m {
+            if h.step == step && h.phase == PHASE_FINAL {
+                alter(forces);
+            }
+        }
+    });
+}
+
 fn flip_lowest_bit(x: &mut f64) {
     *x = f64::from_bits(x.to_bits() ^ 1);
 }
@@ -141,13 +152,7 @@ fn an_immersed_run_replays_each_solver_bit_for_bit_and_altered_forces_are_named(
 
     // An output of the fluid altered: the fluid's replay names it.
     let altered = dir.join("altered-output.mcap");
-    rewrite(&log, &altered, |m| {
-        if let Message::Forces(h, forces) = m {
-            if h.step == 5 && h.phase == PHASE_FINAL {
-                flip_lowest_bit(&mut forces[0].pressure[1]);
-            }
-        }
-    });
+    rewrite_final_forces(&log, &altered, 5, |forces| flip_lowest_bit(&mut forces[0].pressure[1]));
     let run = replay(&altered, "fluid", true, &dir.join("fluid-altered"));
     assert_refused(&run, &["first difference at step 5, topic forces (final)", "element 0, field pressure[1]"]);
     assert_eq!(run.status.code(), Some(3));
@@ -155,13 +160,7 @@ fn an_immersed_run_replays_each_solver_bit_for_bit_and_altered_forces_are_named(
     // An input of the grains altered (the final forces of step 5): the granular solver's
     // answer, its final particles of step 6, is the first message to differ, first in its
     // header (the kinetic energy precedes the disks in the payload).
-    rewrite(&log, &altered, |m| {
-        if let Message::Forces(h, forces) = m {
-            if h.step == 5 && h.phase == PHASE_FINAL {
-                forces[0].drag[1] *= 1.001;
-            }
-        }
-    });
+    rewrite_final_forces(&log, &altered, 5, |forces| forces[0].drag[1] *= 1.001);
     let run = replay(&altered, "granular", true, &dir.join("granular-altered"));
     assert_refused(&run, &["first difference at step 6, topic particles (final)", "header, field kinetic_energy"]);
     eprintln!("{granular} granular and {fluid} fluid messages matched; immersed test took {:.2} s", started.elapsed().as_secs_f64());
