@@ -235,38 +235,23 @@ fn misbehave(kind: &str, edits: &[(&str, &str)], step: u64, detail: &str, detect
 const SECOND: Duration = Duration::from_secs(1);
 
 #[test]
-fn forces_with_more_elements_than_their_count_are_refused() {
-    misbehave("wrong-size", &[], 2, "broke the protocol at step 2: forces with count 1 and 2 elements, expected 1", SECOND, SECOND);
-}
-
-#[test]
-fn forces_whose_count_is_not_the_disks_are_refused() {
-    misbehave("wrong-count", &[], 2, "broke the protocol at step 2: forces with count 2 and 1 elements, expected 1", SECOND, SECOND);
-}
-
-#[test]
-fn a_nan_force_is_refused() {
-    misbehave("nan", &[], 2, "broke the protocol at step 2: the force on disk 0 is not finite", SECOND, SECOND);
-}
-
-#[test]
-fn forces_of_the_wrong_step_are_refused() {
-    misbehave("wrong-step", &[], 2, "broke the protocol at step 2: forces of step 3", SECOND, SECOND);
-}
-
-#[test]
-fn final_forces_of_the_wrong_step_are_refused_without_the_predictor_corrector() {
-    misbehave("wrong-step", &[("predictor_corrector = true", "predictor_corrector = false")], 2, "broke the protocol at step 2: forces of step 3", SECOND, SECOND);
-}
-
-#[test]
-fn a_ready_with_another_protocol_version_is_refused() {
-    misbehave("wrong-version", &[], 0, "broke the protocol at step 0: it speaks protocol version 999, the coupler 1", SECOND, SECOND);
-}
-
-#[test]
-fn a_fluid_solver_exiting_mid_run_is_reported() {
-    misbehave("exit", &[], 2, "exited (exit code 3) at step 2", SECOND, SECOND);
+fn every_protocol_break_is_refused_within_a_second() {
+    // (kind, scene edits, step of the ABORT, what the error names)
+    let without_predictor: &[(&str, &str)] = &[("predictor_corrector = true", "predictor_corrector = false")];
+    let breaks: [(&str, &[(&str, &str)], u64, &str); 7] = [
+        ("wrong-size", &[], 2, "broke the protocol at step 2: forces with count 1 and 2 elements, expected 1"),
+        ("wrong-count", &[], 2, "broke the protocol at step 2: forces with count 2 and 1 elements, expected 1"),
+        ("nan", &[], 2, "broke the protocol at step 2: the force on disk 0 is not finite"),
+        ("wrong-step", &[], 2, "broke the protocol at step 2: forces of step 3"),
+        // The final forces of the wrong step, without the predictor–corrector.
+        ("wrong-step", without_predictor, 2, "broke the protocol at step 2: forces of step 3"),
+        ("wrong-version", &[], 0, "broke the protocol at step 0: it speaks protocol version 999, the coupler 1"),
+        // A fluid solver exiting mid-run.
+        ("exit", &[], 2, "exited (exit code 3) at step 2"),
+    ];
+    for (kind, edits, step, detail) in breaks {
+        misbehave(kind, edits, step, detail, SECOND, SECOND);
+    }
 }
 
 #[test]
