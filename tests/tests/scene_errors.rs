@@ -23,41 +23,31 @@ fn assert_error(output: &RunOutput, file: &Path, needles: &[&str]) {
     output.assert_stderr_contains(needles);
 }
 
-/// A scene error: the message names the scene file and each of `needles`.
-fn assert_scene_error(label: &str, text: &str, needles: &[&str]) {
-    let (_dir, scene, output) = run_scene_text(label, text);
-    assert_error(&output, &scene, needles);
+/// Scene errors: each `(label, scene text, needles)` is refused with a message naming the scene
+/// file and each of `needles`.
+fn assert_scene_errors<'a>(cases: impl IntoIterator<Item = (&'a str, String, &'a [&'a str])>) {
+    for (label, text, needles) in cases {
+        let (_dir, scene, output) = run_scene_text(label, &text);
+        assert_error(&output, &scene, needles);
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
 // Parse errors: unknown, missing and ill-typed keys.
 
 #[test]
-fn unknown_key_is_named_with_its_path_and_the_allowed_keys() {
-    let text = replace_once(&tiny_column_text(), "width = 0.02", "widht = 0.02");
-    assert_scene_error("unknown_key", &text, &["key `column.widht`", "unknown field `widht`", "expected one of", "`width`"]);
-}
-
-#[test]
-fn unknown_top_level_section_is_rejected() {
-    let text = format!("{}\n[colum]\nwidth = 0.02\n", tiny_column_text());
-    assert_scene_error("unknown_section", &text, &["colum", "unknown field", "`column`"]);
-}
-
-#[test]
-fn missing_required_key_is_named() {
-    let text = replace_once(&tiny_column_text(), "grain_density = 1840.0\n", "");
-    assert_scene_error("missing_key", &text, &["key `materials`", "missing field `grain_density`"]);
-}
-
-#[test]
-fn missing_required_section_is_named() {
-    let text = replace_once(
-        &tiny_column_text(),
-        "[materials]\ngrain_density = 1840.0\ngrain_grain_friction = 0.5\ngrain_wall_friction = 0.3\n",
-        "",
-    );
-    assert_scene_error("missing_section", &text, &["missing field `materials`"]);
+fn unknown_missing_and_malformed_keys_are_named() {
+    let base = tiny_column_text();
+    let materials = "[materials]\ngrain_density = 1840.0\ngrain_grain_friction = 0.5\ngrain_wall_friction = 0.3\n";
+    assert_scene_errors([
+        // An unknown key: its path and the allowed keys.
+        ("unknown_key", replace_once(&base, "width = 0.02", "widht = 0.02"), &["key `column.widht`", "unknown field `widht`", "expected one of", "`width`"][..]),
+        ("unknown_section", format!("{base}\n[colum]\nwidth = 0.02\n"), &["colum", "unknown field", "`column`"]),
+        ("missing_key", replace_once(&base, "grain_density = 1840.0\n", ""), &["key `materials`", "missing field `grain_density`"]),
+        ("missing_section", replace_once(&base, materials, ""), &["missing field `materials`"]),
+        // Malformed TOML: the parser's message, with the file named.
+        ("malformed_toml", replace_once(&base, "[box]", "[box"), &["invalid table header"]),
+    ]);
 }
 
 #[test]
@@ -67,13 +57,6 @@ fn wrong_type_names_the_key_and_the_expected_type() {
     assert_error(&output, &scene, &["key `materials.grain_density`", "invalid type", "string", "expected"]);
     let stderr = output.stderr.to_lowercase();
     assert!(["f64", "float", "number"].iter().any(|t| stderr.contains(t)), "the message does not say a number was expected:\n{}", output.stderr);
-}
-
-#[test]
-fn malformed_toml_names_the_file() {
-    let text = replace_once(&tiny_column_text(), "[box]", "[box");
-    let (_dir, scene, output) = run_scene_text("malformed_toml", &text);
-    assert_error(&output, &scene, &["invalid table header"]);
 }
 
 #[test]
@@ -90,91 +73,31 @@ fn malformed_toml_reports_the_line() {
 // Range errors.
 
 #[test]
-fn negative_density_is_rejected() {
-    let text = replace_once(&tiny_column_text(), "grain_density = 1840.0", "grain_density = -1840.0");
-    assert_scene_error("negative_density", &text, &["key `materials.grain_density`", "expected a finite value > 0", "found -1840"]);
-}
-
-#[test]
-fn negative_grain_friction_is_rejected() {
-    let text = replace_once(&tiny_column_text(), "grain_grain_friction = 0.5", "grain_grain_friction = -0.1");
-    assert_scene_error("negative_friction", &text, &["key `materials.grain_grain_friction`", "expected a finite value >= 0", "found -0.1"]);
-}
-
-#[test]
-fn negative_wall_friction_is_rejected() {
-    let text = replace_once(&tiny_column_text(), "grain_wall_friction = 0.3", "grain_wall_friction = -0.3");
-    assert_scene_error("negative_wall_friction", &text, &["key `materials.grain_wall_friction`", "expected a finite value >= 0", "found -0.3"]);
-}
-
-#[test]
-fn zero_tolerance_is_rejected() {
-    let text = format!("{}\n[solver]\ntolerance = 0.0\n", tiny_column_text());
-    assert_scene_error("zero_tolerance", &text, &["key `solver.tolerance`", "expected a finite value > 0", "found 0"]);
-}
-
-#[test]
-fn negative_tolerance_is_rejected() {
-    let text = format!("{}\n[solver]\ntolerance = -1e-6\n", tiny_column_text());
-    assert_scene_error("negative_tolerance", &text, &["key `solver.tolerance`", "expected a finite value > 0", "found -0.000001"]);
-}
-
-#[test]
-fn normal_residual_outside_the_unit_interval_is_rejected() {
-    for value in ["0.0", "1.5"] {
-        let text = format!("{}\n[solver]\nnormal_residual = {value}\n", tiny_column_text());
-        assert_scene_error("normal_residual", &text, &["key `solver.normal_residual`", "expected a fraction of the velocity tolerance in (0, 1]"]);
-    }
-}
-
-#[test]
-fn negative_relative_residual_is_rejected() {
-    let text = format!("{}\n[solver]\nrelative_residual = -0.01\n", tiny_column_text());
-    assert_scene_error("relative_residual", &text, &["key `solver.relative_residual`", "expected a finite value >= 0", "found -0.01"]);
-}
-
-#[test]
-fn fractions_not_summing_to_one_are_rejected() {
-    let text = replace_once(
-        &tiny_column_text(),
-        "grains = [{ disks = 3, fraction = 1.0 }]",
-        "grains = [{ disks = 3, fraction = 0.6 }, { disks = 2, fraction = 0.3 }]",
-    );
-    assert_scene_error("fractions", &text, &["key `column.grains`", "expected fractions summing to 1", "found 0.8999"]);
-}
-
-#[test]
-fn column_taller_than_the_box_is_rejected() {
-    // A·R_i = 3 × 0.02 = 0.06 m > box.height = 0.05 m.
-    let text = replace_once(&tiny_column_text(), "aspect_ratio = 1.0", "aspect_ratio = 3.0");
-    assert_scene_error("column_too_tall", &text, &["key `column.aspect_ratio`", "box height 0.05 m", "found 3"]);
-}
-
-#[test]
-fn column_as_wide_as_the_box_is_rejected() {
-    // R_i = box.width = 0.1 m (the column must be strictly narrower); A·R_i = 0.05 m fits.
-    let text = replace_once(&tiny_column_text(), "width = 0.02", "width = 0.1");
-    let text = replace_once(&text, "aspect_ratio = 1.0", "aspect_ratio = 0.5");
-    assert_scene_error("column_too_wide", &text, &["key `column.width`", "narrower than the box", "box.width = 0.1 m", "found 0.1"]);
-}
-
-#[test]
-fn column_wider_than_the_box_is_rejected() {
-    let text = replace_once(&tiny_column_text(), "width = 0.02", "width = 0.2");
-    let text = replace_once(&text, "aspect_ratio = 1.0", "aspect_ratio = 0.2");
-    assert_scene_error("column_wider", &text, &["key `column.width`", "narrower than the box", "found 0.2"]);
-}
-
-#[test]
-fn neither_column_nor_packing_is_rejected() {
-    let text = integration::tiny_scene_without_column();
-    assert_scene_error("neither", &text, &["key `column`", "a [column] section or a [packing] section", "found neither"]);
-}
-
-#[test]
-fn both_column_and_packing_are_rejected() {
-    let text = format!("{}\n[packing]\nfile = \"packing.json\"\n", tiny_column_text());
-    assert_scene_error("both", &text, &["key `column`", "either a [column] or a [packing] section, not both", "found both"]);
+fn out_of_range_values_are_rejected() {
+    let base = tiny_column_text();
+    let solver = |line: &str| format!("{base}\n[solver]\n{line}\n");
+    let narrow = |width: &str, aspect_ratio: &str| replace_once(&replace_once(&base, "width = 0.02", width), "aspect_ratio = 1.0", aspect_ratio);
+    let fractions = "grains = [{ disks = 3, fraction = 0.6 }, { disks = 2, fraction = 0.3 }]";
+    assert_scene_errors([
+        ("negative_density", replace_once(&base, "grain_density = 1840.0", "grain_density = -1840.0"), &["key `materials.grain_density`", "expected a finite value > 0", "found -1840"][..]),
+        ("negative_friction", replace_once(&base, "grain_grain_friction = 0.5", "grain_grain_friction = -0.1"), &["key `materials.grain_grain_friction`", "expected a finite value >= 0", "found -0.1"]),
+        ("negative_wall_friction", replace_once(&base, "grain_wall_friction = 0.3", "grain_wall_friction = -0.3"), &["key `materials.grain_wall_friction`", "expected a finite value >= 0", "found -0.3"]),
+        ("zero_tolerance", solver("tolerance = 0.0"), &["key `solver.tolerance`", "expected a finite value > 0", "found 0"]),
+        ("negative_tolerance", solver("tolerance = -1e-6"), &["key `solver.tolerance`", "expected a finite value > 0", "found -0.000001"]),
+        // normal_residual outside the unit interval.
+        ("normal_residual", solver("normal_residual = 0.0"), &["key `solver.normal_residual`", "expected a fraction of the velocity tolerance in (0, 1]"]),
+        ("normal_residual", solver("normal_residual = 1.5"), &["key `solver.normal_residual`", "expected a fraction of the velocity tolerance in (0, 1]"]),
+        ("relative_residual", solver("relative_residual = -0.01"), &["key `solver.relative_residual`", "expected a finite value >= 0", "found -0.01"]),
+        ("fractions", replace_once(&base, "grains = [{ disks = 3, fraction = 1.0 }]", fractions), &["key `column.grains`", "expected fractions summing to 1", "found 0.8999"]),
+        // A·R_i = 3 × 0.02 = 0.06 m > box.height = 0.05 m.
+        ("column_too_tall", replace_once(&base, "aspect_ratio = 1.0", "aspect_ratio = 3.0"), &["key `column.aspect_ratio`", "box height 0.05 m", "found 3"]),
+        // R_i = box.width = 0.1 m (the column must be strictly narrower); A·R_i = 0.05 m fits.
+        ("column_too_wide", narrow("width = 0.1", "aspect_ratio = 0.5"), &["key `column.width`", "narrower than the box", "box.width = 0.1 m", "found 0.1"]),
+        ("column_wider", narrow("width = 0.2", "aspect_ratio = 0.2"), &["key `column.width`", "narrower than the box", "found 0.2"]),
+        // The grains come from exactly one of [column] and [packing].
+        ("neither", integration::tiny_scene_without_column(), &["key `column`", "a [column] section or a [packing] section", "found neither"]),
+        ("both", format!("{base}\n[packing]\nfile = \"packing.json\"\n"), &["key `column`", "either a [column] or a [packing] section, not both", "found both"]),
+    ]);
 }
 
 #[test]
@@ -226,51 +149,6 @@ fn valid_hand_written_packing_runs() {
     assert!(dir.join("out/summary.json").is_file());
 }
 
-#[test]
-fn overlapping_grains_are_named_by_index() {
-    // Grains 1 and 2 sit at the same place; grain 0 is clear of both.
-    let json = packing("grainflow-packing", 1, &[grain(0.004, R), grain(0.012, R), grain(0.012, R)]);
-    assert_packing_error("overlap", &json, &["grains 1 and 2", "overlap", "solver.tolerance"]);
-}
-
-#[test]
-fn grain_outside_the_box_is_named() {
-    // Grain 1 lies beyond the right wall at x = box.width = 0.1 m.
-    let json = packing("grainflow-packing", 1, &[grain(0.004, R), grain(0.2, R)]);
-    assert_packing_error("outside", &json, &["grain 1", "outside the box"]);
-}
-
-#[test]
-fn grain_below_the_floor_is_named() {
-    let json = packing("grainflow-packing", 1, &[grain(0.004, R), grain(0.012, 0.0)]);
-    assert_packing_error("below_floor", &json, &["grain 1", "outside the box"]);
-}
-
-#[test]
-fn malformed_packing_json_is_reported_with_its_location() {
-    let json = packing("grainflow-packing", 1, &[grain(0.004, R)]);
-    let truncated = &json[..json.len() - 4];
-    assert_packing_error("malformed_json", truncated, &["key `grains`", "line "]);
-}
-
-#[test]
-fn wrong_packing_format_tag_is_rejected() {
-    let json = packing("some-other-format", 1, &[grain(0.004, R)]);
-    assert_packing_error("wrong_format", &json, &["expected format \"grainflow-packing\" version 1", "found \"some-other-format\""]);
-}
-
-#[test]
-fn wrong_packing_version_is_rejected() {
-    let json = packing("grainflow-packing", 2, &[grain(0.004, R)]);
-    assert_packing_error("wrong_version", &json, &["expected format \"grainflow-packing\" version 1", "version 2"]);
-}
-
-#[test]
-fn packing_with_no_grains_is_rejected() {
-    let json = packing("grainflow-packing", 1, &[]);
-    assert_packing_error("no_grains", &json, &["key `grains`", "at least one grain"]);
-}
-
 /// Two grains apart (0 and 1) and the one contact `contact` (JSON), as packing JSON.
 fn packing_with_contact(contact: &str) -> String {
     let json = packing("grainflow-packing", 1, &[grain(0.004, R), grain(0.012, R)]);
@@ -278,15 +156,26 @@ fn packing_with_contact(contact: &str) -> String {
 }
 
 #[test]
-fn packing_contact_with_a_missing_grain_is_named() {
-    let json = packing_with_contact(r#"{"grain": 5, "disk": 0, "other": {"wall": 0}, "normal_force": 1.0, "tangential_force": 0.0}"#);
-    assert_packing_error("contact_grain", &json, &["contacts[0]", "grain 5"]);
-}
-
-#[test]
-fn packing_contact_with_a_negative_normal_force_is_named() {
-    let json = packing_with_contact(r#"{"grain": 0, "disk": 0, "other": {"wall": 0}, "normal_force": -1.0, "tangential_force": 0.0}"#);
-    assert_packing_error("contact_force", &json, &["contacts[0]", "normal_force ≥ 0", "-1"]);
+fn bad_packings_are_named_with_the_grain_or_key() {
+    let valid = |grains: &[String]| packing("grainflow-packing", 1, grains);
+    let one = valid(&[grain(0.004, R)]);
+    let cases = [
+        // Grains 1 and 2 sit at the same place; grain 0 is clear of both.
+        ("overlap", valid(&[grain(0.004, R), grain(0.012, R), grain(0.012, R)]), &["grains 1 and 2", "overlap", "solver.tolerance"][..]),
+        // Grain 1 lies beyond the right wall at x = box.width = 0.1 m.
+        ("outside", valid(&[grain(0.004, R), grain(0.2, R)]), &["grain 1", "outside the box"]),
+        ("below_floor", valid(&[grain(0.004, R), grain(0.012, 0.0)]), &["grain 1", "outside the box"]),
+        // Malformed JSON is reported with its location.
+        ("malformed_json", one[..one.len() - 4].to_string(), &["key `grains`", "line "]),
+        ("wrong_format", packing("some-other-format", 1, &[grain(0.004, R)]), &["expected format \"grainflow-packing\" version 1", "found \"some-other-format\""]),
+        ("wrong_version", packing("grainflow-packing", 2, &[grain(0.004, R)]), &["expected format \"grainflow-packing\" version 1", "version 2"]),
+        ("no_grains", valid(&[]), &["key `grains`", "at least one grain"]),
+        ("contact_grain", packing_with_contact(r#"{"grain": 5, "disk": 0, "other": {"wall": 0}, "normal_force": 1.0, "tangential_force": 0.0}"#), &["contacts[0]", "grain 5"]),
+        ("contact_force", packing_with_contact(r#"{"grain": 0, "disk": 0, "other": {"wall": 0}, "normal_force": -1.0, "tangential_force": 0.0}"#), &["contacts[0]", "normal_force ≥ 0", "-1"]),
+    ];
+    for (label, json, needles) in cases {
+        assert_packing_error(label, &json, needles);
+    }
 }
 
 #[test]
