@@ -5,9 +5,11 @@
 
 use granular::dynamics::{SolverMethod, SolverSettings, RELATIVE_RESIDUAL, REST_RESIDUAL};
 use granular::geometry::Vec2;
-use granular::pipeline::{FrictionTable, World, WorldSettings};
+use granular::pipeline::{FrictionTable, World};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+mod common;
 
 const R0: f64 = 1.075e-3;
 const TOL: f64 = 1e-6;
@@ -44,7 +46,7 @@ fn lattice_pile(relative_residual: f64) -> World {
     friction.set(0, 0, 0.9);
     friction.set(0, 1, 0.3);
     let solver = SolverSettings { relative_residual, ..SolverSettings::new(SolverMethod::Queue, TOL, 2000) };
-    let settings = WorldSettings { solver, alert_distance: r_max, max_halvings: 4, max_displacement_fraction: 0.125, min_substeps: 1 };
+    let settings = common::world_settings(solver, r_max);
     let mut w = World::empty(friction, Vec2::new(0.0, -9.81), settings);
     let h = 0.5;
     w.add_wall(Vec2::new(0.0, 0.0), Vec2::new(width, 0.0), 1);

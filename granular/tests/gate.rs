@@ -2,19 +2,15 @@
 
 use granular::dynamics::{SolverMethod, SolverSettings};
 use granular::geometry::Vec2;
-use granular::pipeline::{FrictionTable, World, WorldSettings};
+use granular::pipeline::{FrictionTable, World};
+
+mod common;
 
 fn world() -> World {
     let mut friction = FrictionTable::new(2);
     friction.set(0, 0, 0.5);
     friction.set(0, 1, 0.5);
-    let settings = WorldSettings {
-        solver: SolverSettings::new(SolverMethod::Queue, 1e-6, 500),
-        alert_distance: 1e-3,
-        max_halvings: 4,
-        max_displacement_fraction: 0.125,
-        min_substeps: 1,
-    };
+    let settings = common::world_settings(SolverSettings::new(SolverMethod::Queue, 1e-6, 500), 1e-3);
     World::empty(friction, Vec2::new(0.0, -9.81), settings)
 }
 

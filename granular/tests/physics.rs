@@ -7,6 +7,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
 
+mod common;
+
 const GRAIN: u8 = 0;
 const WALL: u8 = 1;
 const RHO: f64 = 1840.0;
@@ -15,13 +17,7 @@ const G: f64 = 9.81;
 const TOL: f64 = 1e-6;
 
 fn settings(method: SolverMethod, tolerance: f64) -> WorldSettings {
-    WorldSettings {
-        solver: SolverSettings::new(method, tolerance, 2000),
-        alert_distance: 1e-3,
-        max_halvings: 4,
-        max_displacement_fraction: 0.125,
-        min_substeps: 1,
-    }
+    common::world_settings(SolverSettings::new(method, tolerance, 2000), 1e-3)
 }
 
 fn world(mu_grain: f64, mu_wall: f64, tolerance: f64) -> World {

@@ -4,24 +4,20 @@
 use granular::dynamics::{ContactKey, SolverMethod, SolverSettings};
 use granular::geometry::{collinear_clump, Vec2};
 use granular::output::vtk::VtkSeries;
-use granular::pipeline::{FrictionTable, World, WorldSettings};
+use granular::pipeline::{FrictionTable, World};
 use std::f64::consts::FRAC_PI_2;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use vtkio::model::{Attribute, DataArray, DataSet, IOBuffer, Piece, PolyDataPiece, Vtk};
+
+mod common;
 
 const R: f64 = 1e-3;
 
 /// A floor and a side wall, a disk and a 3-disk rod falling on the floor, and a removed gate.
 /// Bodies: 0 floor, 1 disk (grain 0), 2 wall, 3 rod (grain 1), 4 gate.
 fn world() -> World {
-    let settings = WorldSettings {
-        solver: SolverSettings::new(SolverMethod::Queue, 1e-7, 2000),
-        alert_distance: 1e-3,
-        max_halvings: 4,
-        max_displacement_fraction: 0.125,
-        min_substeps: 1,
-    };
+    let settings = common::world_settings(SolverSettings::new(SolverMethod::Queue, 1e-7, 2000), 1e-3);
     let mut friction = FrictionTable::new(1);
     friction.set(0, 0, 0.3);
     let mut w = World::empty(friction, Vec2::new(0.0, -9.81), settings);

@@ -3,9 +3,11 @@
 
 use granular::dynamics::{SolverMethod, SolverSettings};
 use granular::geometry::{collinear_clump, Vec2};
-use granular::pipeline::{FrictionTable, SubstepForces, Warm, World, WorldSettings};
+use granular::pipeline::{FrictionTable, SubstepForces, Warm, World};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+mod common;
 
 const GRAIN: u8 = 0;
 const WALL: u8 = 1;
@@ -16,7 +18,7 @@ const DT: f64 = 1e-3;
 /// landed and the upper ones still hit them.
 fn falling_heap() -> World {
     let solver = SolverSettings::new(SolverMethod::Queue, TOL, 2000);
-    let settings = WorldSettings { solver, alert_distance: 1e-3, max_halvings: 4, max_displacement_fraction: 0.125, min_substeps: 1 };
+    let settings = common::world_settings(solver, 1e-3);
     let mut friction = FrictionTable::new(2);
     friction.set(GRAIN, GRAIN, 0.9);
     friction.set(GRAIN, WALL, 0.3);
