@@ -1,5 +1,5 @@
-//! File formats shared by the Grainflow processes: atomic writes, ParaView collections (`.pvd`)
-//! and TOML scene sections parsed with the key path of the first error.
+//! File formats shared by the Grainflow processes: atomic writes, ParaView time series and their
+//! collections (`.pvd`), and TOML scene sections parsed with the key path of the first error.
 
 use serde::de::DeserializeOwned;
 use std::fs::{self, File};
@@ -28,6 +28,70 @@ pub fn pvd_collection<'a>(frames: impl IntoIterator<Item = (f64, &'a str)>) -> S
     }
     pvd.push_str("</Collection>\n</VTKFile>\n");
     pvd
+}
+
+/// A file or folder that could not be written, and what the system reported.
+#[derive(Debug)]
+pub struct WriteError {
+    pub path: PathBuf,
+    pub source: std::io::Error,
+}
+
+/// A ParaView time series in a run's folder `vtk/`: the times of the frames written so far and
+/// the collections `NAME.pvd`, each listing its frame files `NAME_NNNNNN.EXT`. The collections
+/// are rewritten after every frame, so that a run cut short still leaves valid ones.
+#[derive(Debug)]
+pub struct PvdSeries {
+    dir: PathBuf,
+    extension: &'static str,
+    times: Vec<f64>,
+}
+
+impl PvdSeries {
+    /// Creates `root/vtk` (and its parents) for a series of `.EXT` frames, none written yet.
+    pub fn create(root: &Path, extension: &'static str) -> Result<Self, WriteError> {
+        let dir = root.join("vtk");
+        fs::create_dir_all(&dir).map_err(|source| WriteError { path: dir.clone(), source })?;
+        Ok(Self { dir, extension, times: Vec::new() })
+    }
+
+    /// The folder `vtk/`.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Number of frames written so far.
+    pub fn frames(&self) -> usize {
+        self.times.len()
+    }
+
+    /// Time of the last frame written.
+    pub fn last_time(&self) -> Option<f64> {
+        self.times.last().copied()
+    }
+
+    /// Path of the file of collection `name` in the next frame (number [`frames`](Self::frames)).
+    pub fn next_file(&self, name: &str) -> PathBuf {
+        self.dir.join(self.frame_file(name, self.frames()))
+    }
+
+    /// Counts the next frame, its files written, at `time`, and rewrites the collections of
+    /// `names` so that they list it.
+    pub fn add_frame(&mut self, time: f64, names: &[&str]) -> Result<(), WriteError> {
+        self.times.push(time);
+        for name in names {
+            let files: Vec<String> = (0..self.frames()).map(|frame| self.frame_file(name, frame)).collect();
+            let pvd = pvd_collection(self.times.iter().copied().zip(files.iter().map(String::as_str)));
+            let path = self.dir.join(format!("{name}.pvd"));
+            write_atomic(&path, pvd.as_bytes()).map_err(|source| WriteError { path, source })?;
+        }
+        Ok(())
+    }
+
+    /// `NAME_NNNNNN.EXT`.
+    fn frame_file(&self, name: &str, frame: usize) -> String {
+        format!("{name}_{frame:06}.{}", self.extension)
+    }
 }
 
 /// The first unknown, missing or ill-typed key of a TOML text, or its syntax error.

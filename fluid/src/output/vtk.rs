@@ -8,6 +8,7 @@
 
 use super::write_atomic;
 use crate::solver::Fluid;
+use schemas::files::{PvdSeries, WriteError};
 use std::fs;
 use std::path::{Path, PathBuf};
 use vtkio::model::{Attribute, Attributes, ByteOrder, CellType, Cells, DataSet, UnstructuredGridPiece, Version, VertexNumbers, Vtk};
@@ -21,25 +22,30 @@ pub enum VtkError {
     Encode { path: PathBuf, source: vtkio::Error },
 }
 
-/// The fluid's time series; knows its directory and the times of the frames written so far.
+impl From<WriteError> for VtkError {
+    fn from(WriteError { path, source }: WriteError) -> Self {
+        Self::Io { path, source }
+    }
+}
+
+/// The fluid's time series, `fluid`, with the frames written so far.
 #[derive(Debug)]
 pub struct VtkSeries {
-    dir: PathBuf,
-    times: Vec<f64>,
+    series: PvdSeries,
 }
 
 impl VtkSeries {
     /// Creates `dir/vtk` (and its parents) for a new series with no frame yet; the frames and
     /// collection of an earlier run into the same folder are removed (other files are kept).
     pub fn create(dir: &Path) -> Result<Self, VtkError> {
-        let dir = dir.join("vtk");
+        let series = PvdSeries::create(dir, "vtu")?;
+        let dir = series.dir();
         let io = |path: &Path| {
             let path = path.to_path_buf();
             move |source| VtkError::Io { path, source }
         };
-        fs::create_dir_all(&dir).map_err(io(&dir))?;
-        for entry in fs::read_dir(&dir).map_err(io(&dir))? {
-            let path = entry.map_err(io(&dir))?.path();
+        for entry in fs::read_dir(dir).map_err(io(dir))? {
+            let path = entry.map_err(io(dir))?.path();
             let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
             let name = name.strip_suffix(".tmp").unwrap_or(&name);
             let frame = name.strip_prefix("fluid_").and_then(|n| n.strip_suffix(".vtu")).is_some_and(|n| n.len() == 6 && n.bytes().all(|b| b.is_ascii_digit()));
@@ -47,41 +53,29 @@ impl VtkSeries {
                 fs::remove_file(&path).map_err(io(&path))?;
             }
         }
-        Ok(Self { dir, times: Vec::new() })
+        Ok(Self { series })
     }
 
     /// Number of frames written so far.
     pub fn frames(&self) -> usize {
-        self.times.len()
+        self.series.frames()
     }
 
     /// Time of the last frame written.
     pub fn last_time(&self) -> Option<f64> {
-        self.times.last().copied()
+        self.series.last_time()
     }
 
     /// Writes frame number [`frames`](Self::frames) at time `fluid.time`, then rewrites
     /// `fluid.pvd` so that it lists it.
     pub fn write_frame(&mut self, fluid: &Fluid) -> Result<(), VtkError> {
-        let path = self.dir.join(frame_file(self.frames()));
+        let path = self.series.next_file("fluid");
         let vtk = Vtk { version: Version::new((1, 0)), title: String::new(), byte_order: ByteOrder::LittleEndian, data: DataSet::inline(piece(fluid)), file_path: None };
         let mut bytes = Vec::new();
         vtk.write_xml(&mut bytes).map_err(|source| VtkError::Encode { path: path.clone(), source })?;
         write(&path, &bytes)?;
-        self.times.push(fluid.time);
-        write(&self.dir.join("fluid.pvd"), self.collection().as_bytes())
+        Ok(self.series.add_frame(fluid.time, &["fluid"])?)
     }
-
-    /// The PVD collection of the frames written so far.
-    fn collection(&self) -> String {
-        let files: Vec<String> = (0..self.times.len()).map(frame_file).collect();
-        schemas::files::pvd_collection(self.times.iter().copied().zip(files.iter().map(String::as_str)))
-    }
-}
-
-/// `fluid_NNNNNN.vtu`.
-pub fn frame_file(frame: usize) -> String {
-    format!("fluid_{frame:06}.vtu")
 }
 
 /// The mesh's triangles with the nodal fields.

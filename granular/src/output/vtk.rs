@@ -9,7 +9,7 @@ use crate::dynamics::{Bodies, Contact, ContactKey};
 use crate::geometry::{perp, Vec2};
 use crate::measure::fold_orientation;
 use crate::pipeline::World;
-use std::fs;
+use schemas::files::{PvdSeries, WriteError};
 use std::path::{Path, PathBuf};
 use vtkio::model::{Attribute, Attributes, ByteOrder, DataSet, IOBuffer, PolyDataPiece, Version, VertexNumbers, Vtk};
 
@@ -36,60 +36,47 @@ pub enum VtkError {
     },
 }
 
-/// The two time series of a run; knows the directory and the times of the frames written so far.
+impl From<WriteError> for VtkError {
+    fn from(WriteError { path, source }: WriteError) -> Self {
+        Self::Io { path, source }
+    }
+}
+
+/// The two time series of a run, `particles` and `contacts`, with the frames written so far.
 #[derive(Debug)]
 pub struct VtkSeries {
-    dir: PathBuf,
-    times: Vec<f64>,
+    series: PvdSeries,
 }
 
 impl VtkSeries {
     /// Creates `dir/vtk` (and its parents) for a new series with no frame yet.
     pub fn create(dir: &Path) -> Result<Self, VtkError> {
-        let dir = dir.join("vtk");
-        fs::create_dir_all(&dir).map_err(|source| VtkError::Io { path: dir.clone(), source })?;
-        Ok(Self { dir, times: Vec::new() })
+        Ok(Self { series: PvdSeries::create(dir, "vtp")? })
     }
 
     /// Number of frames written so far.
     pub fn frames(&self) -> usize {
-        self.times.len()
+        self.series.frames()
     }
 
     /// Time of the last frame written.
     pub fn last_time(&self) -> Option<f64> {
-        self.times.last().copied()
+        self.series.last_time()
     }
 
     /// Writes `walls.vtp`: one line per active segment, with its index as cell data "segment".
     /// Call again to refresh it after walls move or a gate is removed.
     pub fn write_walls(&self, world: &World) -> Result<(), VtkError> {
-        write_vtp(&self.dir.join("walls.vtp"), walls(world))
+        write_vtp(&self.series.dir().join("walls.vtp"), walls(world))
     }
 
     /// Writes frame number [`frames`](Self::frames) of both series at time `world.time`, then
     /// rewrites both collection files so that they list it.
     pub fn write_frame(&mut self, world: &World) -> Result<(), VtkError> {
-        let frame = self.frames();
-        write_vtp(&self.dir.join(frame_file("particles", frame)), particles(world))?;
-        write_vtp(&self.dir.join(frame_file("contacts", frame)), contacts(world))?;
-        self.times.push(world.time);
-        for series in ["particles", "contacts"] {
-            write_atomic(&self.dir.join(format!("{series}.pvd")), self.collection(series).as_bytes())?;
-        }
-        Ok(())
+        write_vtp(&self.series.next_file("particles"), particles(world))?;
+        write_vtp(&self.series.next_file("contacts"), contacts(world))?;
+        Ok(self.series.add_frame(world.time, &["particles", "contacts"])?)
     }
-
-    /// The PVD collection of `series` over the frames written so far.
-    fn collection(&self, series: &str) -> String {
-        let files: Vec<String> = (0..self.times.len()).map(|frame| frame_file(series, frame)).collect();
-        schemas::files::pvd_collection(self.times.iter().copied().zip(files.iter().map(String::as_str)))
-    }
-}
-
-/// `SERIES_NNNNNN.vtp`.
-fn frame_file(series: &str, frame: usize) -> String {
-    format!("{series}_{frame:06}.vtp")
 }
 
 /// One point per disk with its radius, centre velocity, grain id, orientation and spin.
