@@ -241,6 +241,23 @@ fn restore_inputs(file: &Path, scene_toml: &str, attachments: &[(String, Vec<u8>
     CoupledScene::with_input_files(scene_toml, &files).ok_or_else(|| ReplayError::Unusable { file: file.to_path_buf(), detail: "its attachments name input files its scene does not have".into() })
 }
 
+/// A log recorded before the column preparation had its own step (`column.preparation.dt`)
+/// prepared its column with the coupled step: its scene gets that step back, so that it replays
+/// as it ran. A scene that has the key, or no column, is left as it is.
+fn with_preparation_step(scene_toml: &str) -> String {
+    let Ok(mut scene) = scene_toml.parse::<toml::Table>() else { return scene_toml.to_string() };
+    let dt = scene.get("coupling").and_then(|c| c.get("dt")).cloned().unwrap_or(toml::Value::Float(1e-3));
+    let Some(column) = scene.get_mut("grains").and_then(|g| g.get_mut("column")).and_then(toml::Value::as_table_mut) else { return scene_toml.to_string() };
+    let preparation = column.entry("preparation").or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    match preparation.as_table_mut() {
+        Some(p) if !p.contains_key("dt") => {
+            p.insert("dt".into(), dt);
+            scene.to_string()
+        }
+        _ => scene_toml.to_string(),
+    }
+}
+
 fn fed_topic(solver: Role) -> Topic {
     match solver {
         Role::Fluid => Topic::Particles,
@@ -367,7 +384,7 @@ pub fn replay(options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
     }
     let metadata = log.metadata().clone();
     let out = options.out.clone().unwrap_or_else(|| PathBuf::from("out").join(format!("replay-{}", metadata.extra.get("name").map_or("run", String::as_str))));
-    let scene_toml = restore_inputs(file, &metadata.scene_toml, log.attachments(), &out)?;
+    let scene_toml = restore_inputs(file, &with_preparation_step(&metadata.scene_toml), log.attachments(), &out)?;
     let scene = CoupledScene::from_text(&scene_toml, &format!("{} (its `scene` metadata)", file.display()))?;
     if solver == Role::Fluid && !scene.is_immersed() {
         return Err(unusable(format!("scene `{}` is dry (no [flow]): the run had no fluid solver to replay", scene.name)));
@@ -611,5 +628,21 @@ impl Replayer<'_> {
         let abort = Command { kind: COMMAND_ABORT, time: 0.0, flags: base.flags & !FLAG_OUTPUT, coupler_pid: std::process::id(), ..base };
         let _ = self.link.send_command(abort);
         self.solver.stop(ABORT_GRACE);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_log_before_the_preparation_step_prepares_with_the_coupled_step() {
+        let old = "[coupling]\ndt = 0.002\n\n[grains.column]\nwidth = 0.1\n\n[grains.column.preparation]\nfill_fraction = 0.75\n";
+        let scene: toml::Table = with_preparation_step(old).parse().unwrap();
+        assert_eq!(scene["grains"]["column"]["preparation"]["dt"].as_float(), Some(0.002));
+        let new = "[coupling]\ndt = 0.002\n\n[grains.column.preparation]\ndt = 0.001\n";
+        assert_eq!(with_preparation_step(new), new);
+        let packed = "[coupling]\ndt = 0.002\n\n[grains.packing]\nfile = \"p.json\"\n";
+        assert_eq!(with_preparation_step(packed), packed);
     }
 }

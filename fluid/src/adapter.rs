@@ -35,6 +35,10 @@ fn settings(path: Option<&Path>) -> Result<CouplingSettings, FluidError> {
 pub fn couple(options: &CoupleOptions) -> Result<(), ServeError> {
     let setup = || -> Result<FluidParticipant, FluidError> {
         let loaded = LoadedScene::load(&options.scene)?;
+        if loaded.scene.time.dt.is_some() {
+            let message = "key `time.dt`: a coupled fluid steps by the dt of the coupler's STEP commands (`[coupling] dt` of the coupled scene); remove it".into();
+            return Err(FluidError::Settings { path: options.scene.clone(), message });
+        }
         FluidParticipant::new(&loaded, settings(options.coupling.as_deref())?, &options.out, &options.vtk_root)
     };
     let mut fluid = setup().map_err(ServeError::solver)?;

@@ -250,7 +250,7 @@ fn a_coupled_fluid_whose_coupler_never_starts_the_run_says_so_in_its_summary() {
     // READY goes out, no coupler answers: the wait for START times out (0.3 s), the process
     // exits with 1, and summary.json records the failure (no step, no frame).
     let dir = scratch("no_start");
-    std::fs::write(dir.join("scene.toml"), poiseuille().replace("steady = true", "dt = 0.1\nend_time = 1.0")).unwrap();
+    std::fs::write(dir.join("scene.toml"), poiseuille().replace("steady = true", "end_time = 1.0")).unwrap();
     let (run, out) = (format!("cli-no-start-{}", std::process::id()), dir.join("out"));
     let output = fluid(&["couple", "--run", &run, "--scene", "scene.toml", "--out", out.to_str().unwrap(), "--startup-timeout", "0.3"], &dir);
     assert_eq!(output.status.code(), Some(1), "{}", text(&output.stderr));
@@ -258,6 +258,18 @@ fn a_coupled_fluid_whose_coupler_never_starts_the_run_says_so_in_its_summary() {
     let status = s["status"].as_str().unwrap();
     assert!(status.starts_with("failed: ") && status.contains("START"), "{status}");
     assert_eq!((s["steps"].as_u64(), s["frames"].as_u64()), (Some(0), Some(0)));
+}
+
+#[test]
+fn a_coupled_fluid_scene_with_its_own_time_step_is_refused() {
+    // The coupled step has one source, the STEP command: a `time.dt` in the scene would be ignored.
+    let dir = scratch("coupled_dt");
+    std::fs::write(dir.join("scene.toml"), poiseuille().replace("steady = true", "dt = 0.1\nend_time = 1.0")).unwrap();
+    let run = format!("cli-coupled-dt-{}", std::process::id());
+    let output = fluid(&["couple", "--run", &run, "--scene", "scene.toml", "--out", dir.join("out").to_str().unwrap(), "--startup-timeout", "0.3"], &dir);
+    assert_eq!(output.status.code(), Some(1), "{}", text(&output.stderr));
+    let stderr = text(&output.stderr);
+    assert!(stderr.contains("scene.toml") && stderr.contains("key `time.dt`") && stderr.contains("[coupling] dt"), "{stderr}");
 }
 
 #[test]
