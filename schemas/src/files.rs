@@ -31,7 +31,8 @@ pub fn pvd_collection<'a>(frames: impl IntoIterator<Item = (f64, &'a str)>) -> S
 }
 
 /// A file or folder that could not be written, and what the system reported.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write {}: {source}", path.display())]
 pub struct WriteError {
     pub path: PathBuf,
     pub source: std::io::Error,

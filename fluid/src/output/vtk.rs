@@ -16,16 +16,10 @@ use vtkio::model::{Attribute, Attributes, ByteOrder, CellType, Cells, DataSet, U
 /// A failure to write VTK output, naming the file concerned.
 #[derive(Debug, thiserror::Error)]
 pub enum VtkError {
-    #[error("cannot write {path}: {source}", path = .path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    Io(#[from] WriteError),
     #[error("cannot encode VTK data for {path}: {source}", path = .path.display())]
     Encode { path: PathBuf, source: vtkio::Error },
-}
-
-impl From<WriteError> for VtkError {
-    fn from(WriteError { path, source }: WriteError) -> Self {
-        Self::Io { path, source }
-    }
 }
 
 /// The fluid's time series, `fluid`, with the frames written so far.
@@ -42,7 +36,7 @@ impl VtkSeries {
         let dir = series.dir();
         let io = |path: &Path| {
             let path = path.to_path_buf();
-            move |source| VtkError::Io { path, source }
+            move |source| VtkError::from(WriteError { path, source })
         };
         for entry in fs::read_dir(dir).map_err(io(dir))? {
             let path = entry.map_err(io(dir))?.path();
@@ -104,5 +98,5 @@ fn piece(fluid: &Fluid) -> UnstructuredGridPiece {
 }
 
 fn write(path: &Path, bytes: &[u8]) -> Result<(), VtkError> {
-    write_atomic(path, bytes).map_err(|source| VtkError::Io { path: path.to_path_buf(), source })
+    write_atomic(path, bytes).map_err(|source| WriteError { path: path.to_path_buf(), source }.into())
 }

@@ -17,14 +17,8 @@ use vtkio::model::{Attribute, Attributes, ByteOrder, DataSet, IOBuffer, PolyData
 #[derive(Debug, thiserror::Error)]
 pub enum VtkError {
     /// Creating, writing or renaming a file or directory failed.
-    #[error("cannot write {path}: {source}")]
-    Io {
-        /// The file or directory.
-        path: PathBuf,
-        /// What the system reported.
-        #[source]
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] WriteError),
     /// vtkio could not encode a data set.
     #[error("cannot encode VTK data for {path}: {source}")]
     Encode {
@@ -34,12 +28,6 @@ pub enum VtkError {
         #[source]
         source: vtkio::Error,
     },
-}
-
-impl From<WriteError> for VtkError {
-    fn from(WriteError { path, source }: WriteError) -> Self {
-        Self::Io { path, source }
-    }
 }
 
 /// The two time series of a run, `particles` and `contacts`, with the frames written so far.
@@ -203,5 +191,5 @@ fn write_vtp(path: &Path, piece: PolyDataPiece) -> Result<(), VtkError> {
 
 /// [`schemas::files::write_atomic`], with the error naming the file.
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), VtkError> {
-    schemas::files::write_atomic(path, bytes).map_err(|source| VtkError::Io { path: path.to_owned(), source })
+    schemas::files::write_atomic(path, bytes).map_err(|source| WriteError { path: path.to_owned(), source }.into())
 }
