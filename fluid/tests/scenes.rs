@@ -16,6 +16,11 @@ fn test_mesh(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/meshes").join(name)
 }
 
+/// BASE on the gmsh mesh of a rectangle with a circular hole (tests/meshes/hole_ascii.msh).
+fn hole_scene() -> String {
+    BASE.replace("rectangle = { width = 2.0, height = 1.0, nx = 16, ny = 8 }", &format!("file = {:?}", test_mesh("hole_ascii.msh").display().to_string()))
+}
+
 /// The fluid scenes of examples/ (the granular scenes there are checked by the granular crate).
 const FLUID_SCENES: [&str; 5] = ["fluid_reference.toml", "cavity_re100.toml", "cavity_re1000.toml", "poiseuille.toml", "porous_channel.toml"];
 
@@ -40,6 +45,14 @@ fn error_of(path: &Path) -> String {
     assert!(message.starts_with(&path.display().to_string()), "the message names the scene file: {message}");
     eprintln!("{message}");
     message
+}
+
+/// Each `(test, scene text, parts)`: the scene, written as the scene file of `test`, fails to
+/// load or build with a message naming the file and containing each of `parts`.
+fn assert_errors(cases: &[(&str, String, &[&str])]) {
+    for (test, text, parts) in cases {
+        assert_contains(&error_of(&write_scene(test, text)), parts);
+    }
 }
 
 fn assert_contains(message: &str, parts: &[&str]) {
@@ -67,31 +80,9 @@ fn reference_scene_states_the_defaults() {
     // Resolving the reference scene must give the same values as resolving the same scene
     // without any optional key: the reference file documents exactly the defaults of the code.
     let reference = LoadedScene::load(&examples().join("fluid_reference.toml")).unwrap().scene;
-    let minimal = r#"
-name = "fluid_reference"
-[fluid]
-density = 1.0
-viscosity = 0.1
-[mesh]
-rectangle = { width = 2.0, height = 1.0, nx = 16, ny = 8 }
-[[boundary]]
-name = "Bottom"
-type = "no_slip"
-[[boundary]]
-name = "Top"
-type = "slip"
-[[boundary]]
-name = "Left"
-type = "parabolic"
-max_velocity = 1.0
-[[boundary]]
-name = "Right"
-type = "open"
-[time]
-dt = 0.05
-end_time = 0.2
-"#;
-    let defaults = LoadedScene::from_text(minimal, "minimal").unwrap().scene;
+    // The same scene without any optional key: the channel of BASE, unsteady, with a slip top.
+    let minimal = format!("name = \"fluid_reference\"\n{}", BASE.replace("name = \"Top\"\ntype = \"no_slip\"", "name = \"Top\"\ntype = \"slip\"").replace("steady = true", "dt = 0.05\nend_time = 0.2"));
+    let defaults = LoadedScene::from_text(&minimal, "minimal").unwrap().scene;
     assert_eq!(reference, defaults);
 }
 
@@ -151,9 +142,7 @@ fn default_name_is_the_file_stem_and_resolved_files_are_absolute() {
 
 #[test]
 fn gmsh_mesh_with_default_boundary() {
-    let text = BASE
-        .replace("rectangle = { width = 2.0, height = 1.0, nx = 16, ny = 8 }", &format!("file = {:?}", test_mesh("hole_ascii.msh").display().to_string()))
-        .replace("[fluid]", "default_boundary = \"no_slip\"\n[fluid]");
+    let text = hole_scene().replace("[fluid]", "default_boundary = \"no_slip\"\n[fluid]");
     // Only Left and Right are named; Bottom, Top and Cylinder take the default, first.
     let text = text.replace("[[boundary]]\nname = \"Bottom\"\ntype = \"no_slip\"\n\n[[boundary]]\nname = \"Top\"\ntype = \"no_slip\"\n\n", "");
     let loaded = LoadedScene::load(&write_scene("gmsh_default", &text)).unwrap();
@@ -196,67 +185,54 @@ fn porosity_from_a_file_with_regions_over_it() {
 
 #[test]
 fn unknown_key() {
-    let path = write_scene("unknown_key", &BASE.replace("viscosity = 0.1", "viscosity = 0.1\ncolour = \"blue\""));
-    let m = error_of(&path);
-    assert_contains(&m, &["key `fluid.colour`", "unknown field `colour`", "expected one of `density`, `viscosity`, `advection`", "line 5"]);
-    let path = write_scene("unknown_top_key", &format!("steps = 3\n{BASE}"));
-    assert_contains(&error_of(&path), &["key `steps`", "unknown field `steps`", "line 1"]);
-    let path = write_scene("unknown_boundary_key", &BASE.replace("max_velocity = 1.0", "max_velocity = 1.0\nspeed = 2.0"));
-    assert_contains(&error_of(&path), &["key `boundary[2].speed`", "unknown field `speed`"]);
+    assert_errors(&[
+        ("unknown_key", BASE.replace("viscosity = 0.1", "viscosity = 0.1\ncolour = \"blue\""), &["key `fluid.colour`", "unknown field `colour`", "expected one of `density`, `viscosity`, `advection`", "line 5"]),
+        ("unknown_top_key", format!("steps = 3\n{BASE}"), &["key `steps`", "unknown field `steps`", "line 1"]),
+        ("unknown_boundary_key", BASE.replace("max_velocity = 1.0", "max_velocity = 1.0\nspeed = 2.0"), &["key `boundary[2].speed`", "unknown field `speed`"]),
+    ]);
 }
 
 #[test]
 fn missing_key() {
-    let path = write_scene("missing_key", &BASE.replace("viscosity = 0.1\n", ""));
-    assert_contains(&error_of(&path), &["key `fluid`", "missing field `viscosity`"]);
-    let path = write_scene("missing_section", &BASE.replace("[time]\nsteady = true\n", ""));
-    assert_contains(&error_of(&path), &["key `(top level)`", "missing field `time`"]);
-    let path = write_scene("missing_rectangle_key", &BASE.replace("nx = 16, ", ""));
-    assert_contains(&error_of(&path), &["key `mesh.rectangle`", "missing field `nx`"]);
-    let path = write_scene("missing_parameter", &BASE.replace("max_velocity = 1.0\n", ""));
-    assert_contains(&error_of(&path), &["key `boundary[2].max_velocity`", "expected `max_velocity` in a parabolic boundary, found nothing"]);
+    assert_errors(&[
+        ("missing_key", BASE.replace("viscosity = 0.1\n", ""), &["key `fluid`", "missing field `viscosity`"]),
+        ("missing_section", BASE.replace("[time]\nsteady = true\n", ""), &["key `(top level)`", "missing field `time`"]),
+        ("missing_rectangle_key", BASE.replace("nx = 16, ", ""), &["key `mesh.rectangle`", "missing field `nx`"]),
+        ("missing_parameter", BASE.replace("max_velocity = 1.0\n", ""), &["key `boundary[2].max_velocity`", "expected `max_velocity` in a parabolic boundary, found nothing"]),
+    ]);
 }
 
 #[test]
 fn wrong_type() {
-    let path = write_scene("wrong_type", &BASE.replace("density = 1.0", "density = \"heavy\""));
-    assert_contains(&error_of(&path), &["key `fluid.density`", "invalid type: string \"heavy\", expected f64", "line 3"]);
-    let path = write_scene("wrong_type_nx", &BASE.replace("nx = 16", "nx = -4"));
-    assert_contains(&error_of(&path), &["key `mesh.rectangle.nx`", "expected usize"]);
-    let path = write_scene("wrong_boundary_type", &BASE.replace("type = \"open\"", "type = \"outflow\""));
-    assert_contains(&error_of(&path), &["key `boundary[3].type`", "unknown variant `outflow`", "`velocity`, `no_slip`, `parabolic`, `slip`, `open`"]);
-    let path = write_scene("wrong_newton_mode", &BASE.replace("[time]", "[newton]\niterations = \"many\"\n[time]"));
-    assert_contains(&error_of(&path), &["key `newton.iterations`", "unknown variant `many`", "expected `one` or `converge`"]);
-    let path = write_scene("wrong_gravity", &format!("gravity = [0.0]\n{BASE}"));
-    assert_contains(&error_of(&path), &["key `gravity`", "expected an array of length 2"]);
-    let path = write_scene("syntax", &BASE.replace("density = 1.0", "density = = 1.0"));
-    assert_contains(&error_of(&path), &["line 3"]);
+    assert_errors(&[
+        ("wrong_type", BASE.replace("density = 1.0", "density = \"heavy\""), &["key `fluid.density`", "invalid type: string \"heavy\", expected f64", "line 3"]),
+        ("wrong_type_nx", BASE.replace("nx = 16", "nx = -4"), &["key `mesh.rectangle.nx`", "expected usize"]),
+        ("wrong_boundary_type", BASE.replace("type = \"open\"", "type = \"outflow\""), &["key `boundary[3].type`", "unknown variant `outflow`", "`velocity`, `no_slip`, `parabolic`, `slip`, `open`"]),
+        ("wrong_newton_mode", BASE.replace("[time]", "[newton]\niterations = \"many\"\n[time]"), &["key `newton.iterations`", "unknown variant `many`", "expected `one` or `converge`"]),
+        ("wrong_gravity", format!("gravity = [0.0]\n{BASE}"), &["key `gravity`", "expected an array of length 2"]),
+        ("syntax", BASE.replace("density = 1.0", "density = = 1.0"), &["line 3"]),
+    ]);
 }
 
 #[test]
 fn negative_density_or_viscosity() {
-    let path = write_scene("negative_density", &BASE.replace("density = 1.0", "density = -1.0"));
-    assert_contains(&error_of(&path), &["key `fluid.density`: expected a finite value > 0, found -1"]);
-    let path = write_scene("zero_viscosity", &BASE.replace("viscosity = 0.1", "viscosity = 0.0"));
-    assert_contains(&error_of(&path), &["key `fluid.viscosity`: expected a finite value > 0, found 0"]);
-    let path = write_scene("negative_viscosity", &BASE.replace("viscosity = 0.1", "viscosity = -0.1"));
-    assert_contains(&error_of(&path), &["key `fluid.viscosity`: expected a finite value > 0, found -0.1"]);
-    let path = write_scene("infinite_density", &BASE.replace("density = 1.0", "density = inf"));
-    assert_contains(&error_of(&path), &["key `fluid.density`: expected a finite value > 0, found inf"]);
+    assert_errors(&[
+        ("negative_density", BASE.replace("density = 1.0", "density = -1.0"), &["key `fluid.density`: expected a finite value > 0, found -1"]),
+        ("zero_viscosity", BASE.replace("viscosity = 0.1", "viscosity = 0.0"), &["key `fluid.viscosity`: expected a finite value > 0, found 0"]),
+        ("negative_viscosity", BASE.replace("viscosity = 0.1", "viscosity = -0.1"), &["key `fluid.viscosity`: expected a finite value > 0, found -0.1"]),
+        ("infinite_density", BASE.replace("density = 1.0", "density = inf"), &["key `fluid.density`: expected a finite value > 0, found inf"]),
+    ]);
 }
 
 #[test]
 fn porosity_out_of_range() {
-    let path = write_scene("porosity_value", &BASE.replace("[time]", "[porosity]\nvalue = 1.5\n[time]"));
-    assert_contains(&error_of(&path), &["key `porosity.value`: expected a porosity in (0, 1], found 1.5"]);
-    let path = write_scene("porosity_zero", &BASE.replace("[time]", "[porosity]\nvalue = 0.0\n[time]"));
-    assert_contains(&error_of(&path), &["key `porosity.value`: expected a porosity in (0, 1], found 0"]);
-    let path = write_scene("porosity_region", &BASE.replace("[time]", "[porosity]\nregions = [{ x = [0.0, 1.0], y = [0.0, 1.0], value = -0.2 }]\n[time]"));
-    assert_contains(&error_of(&path), &["key `porosity.regions[0].value`: expected a porosity in (0, 1], found -0.2"]);
-    let path = write_scene("porosity_region_bounds", &BASE.replace("[time]", "[porosity]\nregions = [{ x = [1.0, 0.0], y = [0.0, 1.0], value = 0.5 }]\n[time]"));
-    assert_contains(&error_of(&path), &["key `porosity.regions[0].x`: expected an interval [min, max] with min <= max, found [1, 0]"]);
-    let path = write_scene("porosity_both", &BASE.replace("[time]", "[porosity]\nvalue = 0.5\nfile = \"phi.txt\"\n[time]"));
-    assert_contains(&error_of(&path), &["key `porosity`: expected either a uniform `value` or a `file`, not both, found both"]);
+    assert_errors(&[
+        ("porosity_value", BASE.replace("[time]", "[porosity]\nvalue = 1.5\n[time]"), &["key `porosity.value`: expected a porosity in (0, 1], found 1.5"]),
+        ("porosity_zero", BASE.replace("[time]", "[porosity]\nvalue = 0.0\n[time]"), &["key `porosity.value`: expected a porosity in (0, 1], found 0"]),
+        ("porosity_region", BASE.replace("[time]", "[porosity]\nregions = [{ x = [0.0, 1.0], y = [0.0, 1.0], value = -0.2 }]\n[time]"), &["key `porosity.regions[0].value`: expected a porosity in (0, 1], found -0.2"]),
+        ("porosity_region_bounds", BASE.replace("[time]", "[porosity]\nregions = [{ x = [1.0, 0.0], y = [0.0, 1.0], value = 0.5 }]\n[time]"), &["key `porosity.regions[0].x`: expected an interval [min, max] with min <= max, found [1, 0]"]),
+        ("porosity_both", BASE.replace("[time]", "[porosity]\nvalue = 0.5\nfile = \"phi.txt\"\n[time]"), &["key `porosity`: expected either a uniform `value` or a `file`, not both, found both"]),
+    ]);
     // A file: values out of range, and the wrong count, named by line and file.
     let path = write_scene("porosity_file", &BASE.replace("[time]", "[porosity]\nfile = \"phi.txt\"\n[time]"));
     let phi = path.with_file_name("phi.txt");
@@ -270,31 +246,26 @@ fn porosity_out_of_range() {
 
 #[test]
 fn unknown_boundary_name() {
-    let path = write_scene("unknown_boundary", &BASE.replace("name = \"Top\"", "name = \"Lid\""));
-    assert_contains(&error_of(&path), &["key `boundary[1].name`: expected one of the mesh's boundaries \"Left\", \"Right\", \"Bottom\", \"Top\", found \"Lid\""]);
-    let text = BASE.replace("rectangle = { width = 2.0, height = 1.0, nx = 16, ny = 8 }", &format!("file = {:?}", test_mesh("hole_ascii.msh").display().to_string()));
-    let path = write_scene("unknown_boundary_gmsh", &text.replace("name = \"Top\"", "name = \"Hole\""));
-    assert_contains(&error_of(&path), &["key `boundary[1].name`", "\"Bottom\", \"Right\", \"Top\", \"Left\", \"Cylinder\"", "found \"Hole\""]);
-    // Every boundary needs a condition unless default_boundary is given.
-    let path = write_scene("uncovered_boundary", &text);
-    assert_contains(&error_of(&path), &["key `boundary`", "default_boundary = \"no_slip\"", "found no entry for \"Cylinder\""]);
-    let path = write_scene("duplicate_boundary", &BASE.replace("name = \"Top\"", "name = \"Bottom\""));
-    assert_contains(&error_of(&path), &["key `boundary[1].name`: expected one entry per boundary (boundary[0] already names it), found \"Bottom\""]);
-    let path = write_scene("wrong_parameter", &BASE.replace("type = \"no_slip\"", "type = \"no_slip\"\nvalue = [1.0, 0.0]"));
-    assert_contains(&error_of(&path), &["key `boundary[0].value`: expected no `value` in a no_slip boundary, found [1, 0]"]);
-    let path = write_scene("default_boundary_value", &format!("default_boundary = \"open\"\n{BASE}"));
-    assert_contains(&error_of(&path), &["key `default_boundary`", "unknown variant `open`", "expected `no_slip` or `slip`"]);
+    let hole = hole_scene();
+    assert_errors(&[
+        ("unknown_boundary", BASE.replace("name = \"Top\"", "name = \"Lid\""), &["key `boundary[1].name`: expected one of the mesh's boundaries \"Left\", \"Right\", \"Bottom\", \"Top\", found \"Lid\""]),
+        ("unknown_boundary_gmsh", hole.replace("name = \"Top\"", "name = \"Hole\""), &["key `boundary[1].name`", "\"Bottom\", \"Right\", \"Top\", \"Left\", \"Cylinder\"", "found \"Hole\""]),
+        // Every boundary needs a condition unless default_boundary is given.
+        ("uncovered_boundary", hole, &["key `boundary`", "default_boundary = \"no_slip\"", "found no entry for \"Cylinder\""]),
+        ("duplicate_boundary", BASE.replace("name = \"Top\"", "name = \"Bottom\""), &["key `boundary[1].name`: expected one entry per boundary (boundary[0] already names it), found \"Bottom\""]),
+        ("wrong_parameter", BASE.replace("type = \"no_slip\"", "type = \"no_slip\"\nvalue = [1.0, 0.0]"), &["key `boundary[0].value`: expected no `value` in a no_slip boundary, found [1, 0]"]),
+        ("default_boundary_value", format!("default_boundary = \"open\"\n{BASE}"), &["key `default_boundary`", "unknown variant `open`", "expected `no_slip` or `slip`"]),
+    ]);
 }
 
 #[test]
 fn backflow_out_of_range_or_on_a_wall() {
     let open = "type = \"open\"";
-    let path = write_scene("backflow_negative", &BASE.replace(open, &format!("{open}\nbackflow = -0.5")));
-    assert_contains(&error_of(&path), &["key `boundary[3].backflow`: expected a finite backflow coefficient >= 0", "found -0.5"]);
-    let path = write_scene("backflow_nan", &BASE.replace(open, &format!("{open}\nbackflow = nan")));
-    assert_contains(&error_of(&path), &["key `boundary[3].backflow`", "found NaN"]);
-    let path = write_scene("backflow_on_a_wall", &BASE.replace("type = \"no_slip\"", "type = \"no_slip\"\nbackflow = 1.0"));
-    assert_contains(&error_of(&path), &["key `boundary[0].backflow`: expected no `backflow` in a no_slip boundary, found 1"]);
+    assert_errors(&[
+        ("backflow_negative", BASE.replace(open, &format!("{open}\nbackflow = -0.5")), &["key `boundary[3].backflow`: expected a finite backflow coefficient >= 0", "found -0.5"]),
+        ("backflow_nan", BASE.replace(open, &format!("{open}\nbackflow = nan")), &["key `boundary[3].backflow`", "found NaN"]),
+        ("backflow_on_a_wall", BASE.replace("type = \"no_slip\"", "type = \"no_slip\"\nbackflow = 1.0"), &["key `boundary[0].backflow`: expected no `backflow` in a no_slip boundary, found 1"]),
+    ]);
 }
 
 #[test]
@@ -307,14 +278,12 @@ fn jacobian_reuse_out_of_range() {
 
 #[test]
 fn both_rectangle_and_file() {
-    let path = write_scene("both_meshes", &BASE.replace("nx = 16, ny = 8 }", "nx = 16, ny = 8 }\nfile = \"mesh.msh\""));
-    assert_contains(&error_of(&path), &["key `mesh`: expected either `rectangle` or `file`, not both, found both"]);
-    let path = write_scene("no_mesh", &BASE.replace("rectangle = { width = 2.0, height = 1.0, nx = 16, ny = 8 }", ""));
-    assert_contains(&error_of(&path), &["key `mesh`", "found neither"]);
-    let path = write_scene("zero_cells", &BASE.replace("nx = 16", "nx = 0"));
-    assert_contains(&error_of(&path), &["key `mesh.rectangle.nx`: expected an integer >= 1, found 0"]);
-    let path = write_scene("too_many_cells", &BASE.replace("nx = 16, ny = 8", "nx = 100000, ny = 100000"));
-    assert_contains(&error_of(&path), &["key `mesh.rectangle`: expected at most 1000000 cells"]);
+    assert_errors(&[
+        ("both_meshes", BASE.replace("nx = 16, ny = 8 }", "nx = 16, ny = 8 }\nfile = \"mesh.msh\""), &["key `mesh`: expected either `rectangle` or `file`, not both, found both"]),
+        ("no_mesh", BASE.replace("rectangle = { width = 2.0, height = 1.0, nx = 16, ny = 8 }", ""), &["key `mesh`", "found neither"]),
+        ("zero_cells", BASE.replace("nx = 16", "nx = 0"), &["key `mesh.rectangle.nx`: expected an integer >= 1, found 0"]),
+        ("too_many_cells", BASE.replace("nx = 16, ny = 8", "nx = 100000, ny = 100000"), &["key `mesh.rectangle`: expected at most 1000000 cells"]),
+    ]);
 }
 
 #[test]
@@ -352,14 +321,12 @@ fn unsteady_without_end_time() {
     let loaded = LoadedScene::load(&path).unwrap_or_else(|e| panic!("{e}"));
     let message = loaded.scene.time_step(&path).unwrap_err().to_string();
     assert_contains(&message, &["key `time.dt`: expected a time step (s) > 0: required by `fluid run` unless time.steady = true", "found nothing"]);
-    let path = write_scene("negative_dt", &BASE.replace("steady = true", "dt = -0.1\nend_time = 1.0"));
-    assert_contains(&error_of(&path), &["key `time.dt`: expected a finite value > 0, found -0.1"]);
-    let path = write_scene("steady_with_dt", &BASE.replace("steady = true", "steady = true\ndt = 0.1"));
-    assert_contains(&error_of(&path), &["key `time.dt`: expected no time.dt or time.end_time in a steady run"]);
-    let path = write_scene("steady_one_newton", &BASE.replace("[time]", "[newton]\niterations = \"one\"\n[time]"));
-    assert_contains(&error_of(&path), &["key `newton.iterations`: expected \"converge\" in a steady run"]);
-    let path = write_scene("max_dt", &BASE.replace("steady = true", "steady = true\ninitial_dt = 1.0\nmax_dt = 0.5"));
-    assert_contains(&error_of(&path), &["key `time.max_dt`: expected a value >= time.initial_dt = 1, found 0.5"]);
+    assert_errors(&[
+        ("negative_dt", BASE.replace("steady = true", "dt = -0.1\nend_time = 1.0"), &["key `time.dt`: expected a finite value > 0, found -0.1"]),
+        ("steady_with_dt", BASE.replace("steady = true", "steady = true\ndt = 0.1"), &["key `time.dt`: expected no time.dt or time.end_time in a steady run"]),
+        ("steady_one_newton", BASE.replace("[time]", "[newton]\niterations = \"one\"\n[time]"), &["key `newton.iterations`: expected \"converge\" in a steady run"]),
+        ("max_dt", BASE.replace("steady = true", "steady = true\ninitial_dt = 1.0\nmax_dt = 0.5"), &["key `time.max_dt`: expected a value >= time.initial_dt = 1, found 0.5"]),
+    ]);
 }
 
 #[test]
@@ -373,9 +340,7 @@ fn unreadable_scene_file() {
 #[test]
 fn setup_errors_name_the_boundary() {
     // A slip condition needs a straight, axis-aligned boundary: the cylinder is not one.
-    let text = BASE
-        .replace("rectangle = { width = 2.0, height = 1.0, nx = 16, ny = 8 }", &format!("file = {:?}", test_mesh("hole_ascii.msh").display().to_string()))
-        .replace("[fluid]", "default_boundary = \"slip\"\n[fluid]");
+    let text = hole_scene().replace("[fluid]", "default_boundary = \"slip\"\n[fluid]");
     let path = write_scene("slip_cylinder", &text);
     assert_contains(&error_of(&path), &["cannot set up the fluid solver", "boundary `Cylinder`: a slip boundary must be a straight, axis-aligned line"]);
 }
