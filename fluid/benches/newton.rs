@@ -3,22 +3,15 @@
 //! `target/bench/fluid.json` (or the path in GRAINFLOW_BENCH_OUT). `--quick`: up to 30k nodes;
 //! `--sides 99,172`: only these n × n meshes.
 
-use fluid::boundary::{BoundaryCondition, Condition};
-use fluid::element::Properties;
-use fluid::mesh::rectangle;
 use fluid::solver::{Fluid, NewtonSettings};
 use serde_json::json;
 use std::time::Instant;
 
+#[path = "../tests/common/lid_driven.rs"]
+mod lid_driven;
+
 fn cavity(n: usize, re: f64, iterations: usize) -> Fluid {
-    let bcs = [
-        BoundaryCondition { boundary: 3, condition: Condition::Velocity([1.0, 0.0]) },
-        BoundaryCondition { boundary: 0, condition: Condition::Velocity([0.0, 0.0]) },
-        BoundaryCondition { boundary: 1, condition: Condition::Velocity([0.0, 0.0]) },
-        BoundaryCondition { boundary: 2, condition: Condition::Velocity([0.0, 0.0]) },
-    ];
-    let physics = Properties { rho: 1.0, eta: 1.0 / re, gravity: [0.0, 0.0], advection: true, solid_pressure: false };
-    Fluid::initialize(rectangle([0.0, 0.0], 1.0, 1.0, n, n), physics, NewtonSettings { max_iterations: iterations, tolerance: 1e-8, absolute: 1e-13, reuse: None }, &bcs).unwrap()
+    lid_driven::cavity(n, 1.0 / re, true, NewtonSettings { max_iterations: iterations, tolerance: 1e-8, absolute: 1e-13, reuse: None })
 }
 
 fn main() {

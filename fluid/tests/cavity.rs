@@ -1,10 +1,10 @@
 //! Lid-driven cavity against Ghia, Ghia & Shin (1982), centre-line profiles (data copied from
 //! shared/reference/ghia.csv into tests/data/, with its source header; flagged points excluded).
 
-use fluid::boundary::{BoundaryCondition, Condition};
-use fluid::element::Properties;
-use fluid::mesh::rectangle;
-use fluid::solver::{Fluid, NewtonSettings};
+use fluid::solver::NewtonSettings;
+
+#[path = "common/lid_driven.rs"]
+mod lid_driven;
 
 /// (profile, coordinate, velocity) rows of Ghia's tables for one Re, unflagged only.
 fn ghia(re: u32) -> Vec<(String, f64, f64)> {
@@ -20,16 +20,8 @@ fn ghia(re: u32) -> Vec<(String, f64, f64)> {
 /// Steady cavity at Reynolds number `re` on an n × n mesh; returns (RMS error, max error) of the
 /// centre-line velocities against Ghia.
 pub fn cavity(re: f64, n: usize) -> (f64, f64) {
-    let mesh = rectangle([0.0, 0.0], 1.0, 1.0, n, n);
-    let bcs = [
-        BoundaryCondition { boundary: 3, condition: Condition::Velocity([1.0, 0.0]) },
-        BoundaryCondition { boundary: 0, condition: Condition::Velocity([0.0, 0.0]) },
-        BoundaryCondition { boundary: 1, condition: Condition::Velocity([0.0, 0.0]) },
-        BoundaryCondition { boundary: 2, condition: Condition::Velocity([0.0, 0.0]) },
-    ];
-    let physics = Properties { rho: 1.0, eta: 1.0 / re, gravity: [0.0, 0.0], advection: true, solid_pressure: false };
     let newton = NewtonSettings { max_iterations: 10, tolerance: 1e-8, absolute: 1e-12, reuse: None };
-    let mut f = Fluid::initialize(mesh, physics, newton, &bcs).unwrap();
+    let mut f = lid_driven::cavity(n, 1.0 / re, true, newton);
     let (steps, steady) = f.solve_steady(0.1, 10.0, 1e-8, 400).unwrap();
     assert!(steady, "Re {re}: not steady after {steps} pseudo-time steps");
     let mut errors = Vec::new();

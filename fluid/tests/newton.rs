@@ -2,22 +2,15 @@
 //! method on a time-accurate flow: the same states to the Newton tolerance, for far fewer
 //! factorisations.
 
-use fluid::boundary::{BoundaryCondition, Condition};
-use fluid::element::Properties;
-use fluid::mesh::rectangle;
 use fluid::solver::{Fluid, NewtonSettings};
+
+#[path = "common/lid_driven.rs"]
+mod lid_driven;
 
 /// A 24 × 24 lid-driven cavity at Re = 400 started from rest (time-accurate, Δt = 0.02 s).
 fn spin_up(reuse: Option<f64>) -> Fluid {
-    let bcs = [
-        BoundaryCondition { boundary: 3, condition: Condition::Velocity([1.0, 0.0]) },
-        BoundaryCondition { boundary: 0, condition: Condition::Velocity([0.0, 0.0]) },
-        BoundaryCondition { boundary: 1, condition: Condition::Velocity([0.0, 0.0]) },
-        BoundaryCondition { boundary: 2, condition: Condition::Velocity([0.0, 0.0]) },
-    ];
-    let physics = Properties { rho: 1.0, eta: 1.0 / 400.0, gravity: [0.0, 0.0], advection: true, solid_pressure: false };
     let newton = NewtonSettings { max_iterations: 40, tolerance: 1e-10, absolute: 1e-14, reuse };
-    Fluid::initialize(rectangle([0.0, 0.0], 1.0, 1.0, 24, 24), physics, newton, &bcs).unwrap()
+    lid_driven::cavity(24, 1.0 / 400.0, true, newton)
 }
 
 #[test]

@@ -1,20 +1,13 @@
 //! Stability at the extremes: the Stokes limit at very low Reynolds number and a high-Reynolds
 //! cavity on a coarse mesh run without NaNs.
 
-use fluid::boundary::{BoundaryCondition, Condition};
-use fluid::element::Properties;
-use fluid::mesh::rectangle;
 use fluid::solver::{Fluid, NewtonSettings};
 
+#[path = "common/lid_driven.rs"]
+mod lid_driven;
+
 fn cavity(n: usize, eta: f64, advection: bool) -> Fluid {
-    let bcs = [
-        BoundaryCondition { boundary: 3, condition: Condition::Velocity([1.0, 0.0]) },
-        BoundaryCondition { boundary: 0, condition: Condition::Velocity([0.0, 0.0]) },
-        BoundaryCondition { boundary: 1, condition: Condition::Velocity([0.0, 0.0]) },
-        BoundaryCondition { boundary: 2, condition: Condition::Velocity([0.0, 0.0]) },
-    ];
-    let physics = Properties { rho: 1.0, eta, gravity: [0.0, 0.0], advection, solid_pressure: false };
-    Fluid::initialize(rectangle([0.0, 0.0], 1.0, 1.0, n, n), physics, NewtonSettings { max_iterations: 10, tolerance: 1e-9, absolute: 1e-13, reuse: None }, &bcs).unwrap()
+    lid_driven::cavity(n, eta, advection, NewtonSettings { max_iterations: 10, tolerance: 1e-9, absolute: 1e-13, reuse: None })
 }
 
 fn finite(f: &Fluid) -> bool {
