@@ -15,6 +15,7 @@ use coupler::placement::Placement;
 use coupler::replay::{replay, ReplayOptions, ReplayReport};
 use coupler::scene::CoupledScene;
 use coupler::summary::{CoupledSummary, DryComparison};
+use schemas::cli::RunOutput;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -34,12 +35,8 @@ enum Command {
     Run {
         /// Scene file (TOML, examples/coupled_reference.toml); omitted: examples/default.toml.
         scene: Option<PathBuf>,
-        /// Output folder (default: out/<scene name>).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// No progress bar.
-        #[arg(long)]
-        quiet: bool,
+        #[command(flatten)]
+        output: RunOutput,
         /// Do not launch the solvers: print their command lines and wait for them.
         #[arg(long)]
         wait_for_solvers: bool,
@@ -76,8 +73,8 @@ enum ReplaySolver {
 }
 
 fn main() -> ExitCode {
-    let (scene, out, quiet, wait_for_solvers, compare_dry, placement) = match Cli::parse().command {
-        Command::Run { scene, out, quiet, wait_for_solvers, compare_dry, placement } => (scene, out, quiet, wait_for_solvers, compare_dry, placement),
+    let (scene, output, wait_for_solvers, compare_dry, placement) = match Cli::parse().command {
+        Command::Run { scene, output, wait_for_solvers, compare_dry, placement } => (scene, output, wait_for_solvers, compare_dry, placement),
         Command::Replay { log, solver, check, out } => {
             let solver = match solver {
                 ReplaySolver::Granular => schemas::protocol::Role::Granular,
@@ -97,7 +94,7 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let out = out.unwrap_or_else(|| PathBuf::from("out").join(&scene.name));
+    let (out, quiet) = (output.folder(&scene.name), output.quiet);
     if !quiet {
         let kind = if scene.is_immersed() { "immersed: granular + fluid processes" } else { "dry: granular process" };
         eprintln!("running scene `{}` ({kind}) into {}", scene.name, out.display());

@@ -4,12 +4,15 @@
 //! crate of the workspace, so that an external solver needs nothing else.
 //!
 //! Features (both default): `transport`, the iceoryx2 shared-memory transport (modules
-//! `transport`, `session`, `serve` and the messages' `ZeroCopySend`); `record`, the MCAP
+//! `transport`, `session`, `serve` and the messages' `ZeroCopySend`) and the command line of a
+//! solver process (module `cli`); `record`, the MCAP
 //! log of a run (modules `record`, `diff`; implies `transport`). Without them the crate is
 //! the messages ([`protocol`]), the files ([`files`]), [`timing`] and [`participant`], for a
 //! solver library built without either.
 
 pub mod anticipate;
+#[cfg(feature = "transport")]
+pub mod cli;
 #[cfg(feature = "record")]
 pub mod diff;
 pub mod files;
