@@ -3,10 +3,12 @@
 //! bad input.
 
 mod common;
+#[path = "../../tests/support/vtk_check.rs"]
+mod vtk_check;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use vtkio::model::{Attribute, CellType, DataSet, Piece, UnstructuredGridPiece, VertexNumbers, Vtk};
+use vtkio::model::{Attribute, CellType, DataSet, UnstructuredGridPiece, VertexNumbers, Vtk};
 
 /// Poiseuille channel 2 × 1 on 16 × 8 cells: 17 × 9 nodes, 256 triangles.
 /// The small steady Poiseuille scene of the tests, named.
@@ -56,12 +58,8 @@ fn collection(path: &Path) -> Vec<(f64, String)> {
 
 fn piece(path: &Path) -> UnstructuredGridPiece {
     let vtk = Vtk::import(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let DataSet::UnstructuredGrid { mut pieces, .. } = vtk.data else { panic!("{}: not an UnstructuredGrid", path.display()) };
-    assert_eq!(pieces.len(), 1);
-    match pieces.remove(0) {
-        Piece::Inline(p) => *p,
-        _ => panic!("{}: piece not inline", path.display()),
-    }
+    let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else { panic!("{}: not an UnstructuredGrid", path.display()) };
+    vtk_check::inline_piece(path, pieces)
 }
 
 /// Checks one frame: the mesh's points and triangles, and the four point arrays.
@@ -309,22 +307,12 @@ fn bad_scenes_exit_with_1_and_a_message() {
     assert!(fluid(&["--help"], &dir).status.success());
 }
 
-/// Reads each .vtu with VTK's XML reader: argv = directory, points, cells, then the files.
-/// Fails on any error or warning VTK reports while reading.
+/// Reads each .vtu with VTK's reader (`vtk_check::run_pyvtk`): argv = directory, points, cells, then the
+/// files, which fluid.pvd must list; each has triangles and the four point arrays.
 const PYVTK_CHECK: &str = r#"
-import sys, vtk, xml.etree.ElementTree as ET
 directory, points, cells, files = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4:]
 for name in files:
-    reader = vtk.vtkXMLUnstructuredGridReader()
-    events = []
-    for event in ("ErrorEvent", "WarningEvent"):
-        reader.AddObserver(event, lambda obj, ev: events.append(ev))
-    reader.SetFileName(directory + "/" + name)
-    reader.Update()
-    out = reader.GetOutput()
-    assert reader.GetErrorCode() == 0 and not events, (name, reader.GetErrorCode(), events)
-    assert out.GetNumberOfPoints() == points, (name, out.GetNumberOfPoints(), points)
-    assert out.GetNumberOfCells() == cells, (name, out.GetNumberOfCells(), cells)
+    out = read(directory, name, points, cells)
     assert all(out.GetCellType(c) == 5 for c in range(cells)), name
     data = out.GetPointData()
     for array, components in (("velocity", 3), ("interstitial_velocity", 3), ("pressure", 1), ("porosity", 1)):
@@ -332,21 +320,11 @@ for name in files:
         assert a is not None and a.GetNumberOfComponents() == components and a.GetNumberOfTuples() == points, (name, array)
 listed = [d.get("file") for d in ET.parse(directory + "/fluid.pvd").getroot().iter("DataSet")]
 assert listed == files, (listed, files)
-print("pyvtk", vtk.vtkVersion.GetVTKVersion(), "ok")
 "#;
-
-fn pyvtk_available() -> bool {
-    Command::new("python3").args(["-c", "import vtk"]).output().is_ok_and(|o| o.status.success())
-}
 
 #[test]
 fn vtk_own_reader_reads_every_frame() {
-    if !pyvtk_available() {
-        assert!(
-            std::env::var("GRAINFLOW_SKIP_PYVTK").is_ok_and(|v| v == "1"),
-            "Python `vtk` is not importable: run `python3 -m pip install vtk` (or set GRAINFLOW_SKIP_PYVTK=1 to skip this check)"
-        );
-        eprintln!("GRAINFLOW_SKIP_PYVTK=1: VTK's own reader not checked");
+    if !vtk_check::pyvtk_available() {
         return;
     }
     let scene = poiseuille().replace("steady = true", "dt = 0.1\nend_time = 0.3\n\n[output]\ninterval = 0.1");
@@ -355,9 +333,7 @@ fn vtk_own_reader_reads_every_frame() {
     let vtk = out.join("vtk");
     let files: Vec<String> = collection(&vtk.join("fluid.pvd")).into_iter().map(|s| s.1).collect();
     assert_eq!(files.len(), 4);
-    let mut args = vec!["-c".to_string(), PYVTK_CHECK.to_string(), vtk.display().to_string(), NODES.to_string(), TRIANGLES.to_string()];
+    let mut args = vec![vtk.display().to_string(), NODES.to_string(), TRIANGLES.to_string()];
     args.extend(files);
-    let check = Command::new("python3").args(&args).output().expect("python3 runs");
-    assert!(check.status.success(), "VTK's reader: {}{}", text(&check.stdout), text(&check.stderr));
-    eprintln!("{}", text(&check.stdout).trim());
+    vtk_check::run_pyvtk(PYVTK_CHECK, &args);
 }

@@ -7,10 +7,11 @@ use granular::output::vtk::VtkSeries;
 use granular::pipeline::{FrictionTable, World};
 use std::f64::consts::FRAC_PI_2;
 use std::path::{Path, PathBuf};
-use std::process::Command;
-use vtkio::model::{Attribute, DataArray, DataSet, IOBuffer, Piece, PolyDataPiece, Vtk};
+use vtkio::model::{Attribute, DataArray, DataSet, IOBuffer, PolyDataPiece, Vtk};
 
 mod common;
+#[path = "../../tests/support/vtk_check.rs"]
+mod vtk_check;
 
 const R: f64 = 1e-3;
 
@@ -60,12 +61,8 @@ fn write_series(dir: &Path) -> Vec<World> {
 
 fn piece(path: &Path) -> PolyDataPiece {
     let vtk = Vtk::import(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let DataSet::PolyData { mut pieces, .. } = vtk.data else { panic!("{}: not PolyData", path.display()) };
-    assert_eq!(pieces.len(), 1);
-    match pieces.remove(0) {
-        Piece::Inline(p) => *p,
-        _ => panic!("{}: piece not inline", path.display()),
-    }
+    let DataSet::PolyData { pieces, .. } = vtk.data else { panic!("{}: not PolyData", path.display()) };
+    vtk_check::inline_piece(path, pieces)
 }
 
 fn array<'a>(attributes: &'a [Attribute], name: &str) -> &'a DataArray {
@@ -199,41 +196,21 @@ fn collections_list_the_frames_and_no_temporary_file_remains() {
     assert_eq!(listing, expected);
 }
 
-/// Reads each file with VTK's XML reader: argv = directory, then (file, points, cells) triples.
-/// Fails on any error or warning that VTK reports while reading.
+/// Reads each file with VTK's reader (`vtk_check::run_pyvtk`): argv = directory, then (file, points,
+/// cells) triples; the particles have radii and both collections parse.
 const PYVTK_CHECK: &str = r#"
-import sys, vtk, xml.etree.ElementTree as ET
 directory, rest = sys.argv[1], sys.argv[2:]
 for name, points, cells in zip(rest[0::3], rest[1::3], rest[2::3]):
-    reader = vtk.vtkXMLPolyDataReader()
-    events = []
-    for event in ("ErrorEvent", "WarningEvent"):
-        reader.AddObserver(event, lambda obj, ev: events.append(ev))
-    reader.SetFileName(directory + "/" + name)
-    reader.Update()
-    out = reader.GetOutput()
-    assert reader.GetErrorCode() == 0 and not events, (name, reader.GetErrorCode(), events)
-    assert out.GetNumberOfPoints() == int(points), (name, out.GetNumberOfPoints(), points)
-    assert out.GetNumberOfCells() == int(cells), (name, out.GetNumberOfCells(), cells)
+    out = read(directory, name, int(points), int(cells))
     if name.startswith("particles"):
         assert out.GetPointData().GetArray("radius").GetValue(0) > 0, name
 for series in ("particles", "contacts"):
     ET.parse(directory + "/" + series + ".pvd")
-print("pyvtk", vtk.vtkVersion.GetVTKVersion(), "ok")
 "#;
-
-fn pyvtk_available() -> bool {
-    Command::new("python3").args(["-c", "import vtk"]).output().is_ok_and(|o| o.status.success())
-}
 
 #[test]
 fn vtk_own_reader_reads_every_file() {
-    if !pyvtk_available() {
-        assert!(
-            std::env::var("GRAINFLOW_SKIP_PYVTK").is_ok_and(|v| v == "1"),
-            "Python `vtk` is not importable: run `python3 -m pip install vtk` (or set GRAINFLOW_SKIP_PYVTK=1 to skip this check)"
-        );
-        eprintln!("GRAINFLOW_SKIP_PYVTK=1: VTK's own reader not checked");
+    if !vtk_check::pyvtk_available() {
         return;
     }
     let dir = scratch("vtk_pyvtk");
@@ -246,7 +223,5 @@ fn vtk_own_reader_reads_every_file() {
         file(format!("particles_{frame:06}.vtp"), w.disks.len(), w.disks.len());
         file(format!("contacts_{frame:06}.vtp"), 2 * active, active);
     }
-    let out = Command::new("python3").arg("-c").arg(PYVTK_CHECK).args(&args).output().expect("python3");
-    let report = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success() && report.contains("ok"), "VTK reader check failed:\n{report}");
+    vtk_check::run_pyvtk(PYVTK_CHECK, &args);
 }
