@@ -215,25 +215,30 @@ fn wrong_type() {
 }
 
 #[test]
-fn negative_density_or_viscosity() {
+fn values_out_of_range() {
+    let jacobian_reuse = |value: &str| BASE.replace("[time]", &format!("[newton]\njacobian_reuse = {value}\n[time]"));
     assert_errors(&[
+        // Density and viscosity: finite and > 0.
         ("negative_density", BASE.replace("density = 1.0", "density = -1.0"), &["key `fluid.density`: expected a finite value > 0, found -1"]),
         ("zero_viscosity", BASE.replace("viscosity = 0.1", "viscosity = 0.0"), &["key `fluid.viscosity`: expected a finite value > 0, found 0"]),
         ("negative_viscosity", BASE.replace("viscosity = 0.1", "viscosity = -0.1"), &["key `fluid.viscosity`: expected a finite value > 0, found -0.1"]),
         ("infinite_density", BASE.replace("density = 1.0", "density = inf"), &["key `fluid.density`: expected a finite value > 0, found inf"]),
-    ]);
-}
-
-#[test]
-fn porosity_out_of_range() {
-    assert_errors(&[
+        // Porosity: in (0, 1], as a value or in regions, and a value or a file, not both.
         ("porosity_value", BASE.replace("[time]", "[porosity]\nvalue = 1.5\n[time]"), &["key `porosity.value`: expected a porosity in (0, 1], found 1.5"]),
         ("porosity_zero", BASE.replace("[time]", "[porosity]\nvalue = 0.0\n[time]"), &["key `porosity.value`: expected a porosity in (0, 1], found 0"]),
         ("porosity_region", BASE.replace("[time]", "[porosity]\nregions = [{ x = [0.0, 1.0], y = [0.0, 1.0], value = -0.2 }]\n[time]"), &["key `porosity.regions[0].value`: expected a porosity in (0, 1], found -0.2"]),
         ("porosity_region_bounds", BASE.replace("[time]", "[porosity]\nregions = [{ x = [1.0, 0.0], y = [0.0, 1.0], value = 0.5 }]\n[time]"), &["key `porosity.regions[0].x`: expected an interval [min, max] with min <= max, found [1, 0]"]),
         ("porosity_both", BASE.replace("[time]", "[porosity]\nvalue = 0.5\nfile = \"phi.txt\"\n[time]"), &["key `porosity`: expected either a uniform `value` or a `file`, not both, found both"]),
+        // The Jacobian's reuse threshold: a contraction factor in [0, 1).
+        ("jacobian_reuse_one", jacobian_reuse("1.0"), &["key `newton.jacobian_reuse`: expected a contraction factor in [0, 1)", "found 1"]),
+        ("jacobian_reuse_negative", jacobian_reuse("-0.1"), &["key `newton.jacobian_reuse`: expected a contraction factor in [0, 1)", "found -0.1"]),
+        ("jacobian_reuse_nan", jacobian_reuse("nan"), &["key `newton.jacobian_reuse`: expected a contraction factor in [0, 1)", "found NaN"]),
     ]);
-    // A file: values out of range, and the wrong count, named by line and file.
+}
+
+#[test]
+fn porosity_file_errors_name_the_file_and_line() {
+    // Values out of range, and the wrong count, named by line and file.
     let path = write_scene("porosity_file", &BASE.replace("[time]", "[porosity]\nfile = \"phi.txt\"\n[time]"));
     let phi = path.with_file_name("phi.txt");
     std::fs::write(&phi, "0.5\n0.5\n1.2\n").unwrap();
@@ -266,14 +271,6 @@ fn backflow_out_of_range_or_on_a_wall() {
         ("backflow_nan", BASE.replace(open, &format!("{open}\nbackflow = nan")), &["key `boundary[3].backflow`", "found NaN"]),
         ("backflow_on_a_wall", BASE.replace("type = \"no_slip\"", "type = \"no_slip\"\nbackflow = 1.0"), &["key `boundary[0].backflow`: expected no `backflow` in a no_slip boundary, found 1"]),
     ]);
-}
-
-#[test]
-fn jacobian_reuse_out_of_range() {
-    for (value, shown) in [("1.0", "found 1"), ("-0.1", "found -0.1"), ("nan", "found NaN")] {
-        let path = write_scene("jacobian_reuse", &BASE.replace("[time]", &format!("[newton]\njacobian_reuse = {value}\n[time]")));
-        assert_contains(&error_of(&path), &["key `newton.jacobian_reuse`: expected a contraction factor in [0, 1)", shown]);
-    }
 }
 
 #[test]
