@@ -237,8 +237,9 @@ const SECOND: Duration = Duration::from_secs(1);
 #[test]
 fn every_protocol_break_is_refused_within_a_second() {
     // (kind, scene edits, step of the ABORT, what the error names)
-    let without_predictor: &[(&str, &str)] = &[("predictor_corrector = true", "predictor_corrector = false")];
-    let breaks: [(&str, &[(&str, &str)], u64, &str); 7] = [
+    type Edits<'a> = &'a [(&'a str, &'a str)];
+    let without_predictor: Edits = &[("predictor_corrector = true", "predictor_corrector = false")];
+    let breaks: [(&str, Edits, u64, &str); 7] = [
         ("wrong-size", &[], 2, "broke the protocol at step 2: forces with count 1 and 2 elements, expected 1"),
         ("wrong-count", &[], 2, "broke the protocol at step 2: forces with count 2 and 1 elements, expected 1"),
         ("nan", &[], 2, "broke the protocol at step 2: the force on disk 0 is not finite"),
