@@ -5,7 +5,7 @@ mod common;
 
 use common::BASE;
 use fluid::boundary::Condition;
-use fluid::scene::{LoadedScene, SceneError};
+use fluid::scene::{LoadedScene, SceneError, SceneFileError};
 use std::path::{Path, PathBuf};
 
 fn examples() -> PathBuf {
@@ -330,7 +330,7 @@ fn unsteady_without_end_time() {
 fn unreadable_scene_file() {
     let path = scratch("unreadable").join("absent.toml");
     let Err(e) = LoadedScene::load(&path) else { panic!("expected an error") };
-    assert!(matches!(e, SceneError::Read { .. }));
+    assert!(matches!(e, SceneError::File(SceneFileError::Read { .. })));
     assert_contains(&e.to_string(), &[&path.display().to_string(), "cannot read the scene file"]);
 }
 

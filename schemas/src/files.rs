@@ -95,6 +95,31 @@ impl PvdSeries {
     }
 }
 
+/// What is wrong with a scene file: unreadable, malformed at a key, or a value out of its range.
+/// Every message starts with the file and the key path, in the same words for every scene kind
+/// (the solvers' scene errors and the coupled scene's wrap it).
+#[derive(Debug, thiserror::Error)]
+pub enum SceneFileError {
+    #[error("{path}: cannot read the scene file: {source}", path = .path.display())]
+    Read { path: PathBuf, source: std::io::Error },
+    /// Malformed TOML, unknown key, missing key or value of the wrong type.
+    #[error("{path}: key `{key}`: {message}", path = .path.display())]
+    Parse { path: PathBuf, key: String, message: String },
+    /// A value of the right type outside its allowed range, or keys that do not go together.
+    #[error("{path}: key `{key}`: expected {expected}, found {found}", path = .path.display())]
+    Invalid { path: PathBuf, key: String, expected: String, found: String },
+}
+
+impl SceneFileError {
+    pub fn parse(path: &Path, e: TomlError) -> Self {
+        Self::Parse { path: path.to_path_buf(), key: e.key, message: e.message }
+    }
+
+    pub fn invalid(path: &Path, key: &str, expected: impl Into<String>, found: impl std::fmt::Display) -> Self {
+        Self::Invalid { path: path.to_path_buf(), key: key.to_string(), expected: expected.into(), found: found.to_string() }
+    }
+}
+
 /// The first unknown, missing or ill-typed key of a TOML text, or its syntax error.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct TomlError {

@@ -1,21 +1,18 @@
 //! Errors in coupled scene files. Every message starts with the scene file and the key path with
 //! its section prefix (`grains.materials.grain_density`, `flow.mesh.rectangle`, `coupling.alpha`).
 
+use schemas::files::SceneFileError;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum CoupledSceneError {
-    #[error("{path}: cannot read the scene file: {source}", path = .path.display())]
-    Read { path: PathBuf, source: std::io::Error },
-    /// Malformed TOML; an unknown, missing or ill-typed key.
-    #[error("{path}: {key}: {message}", path = .path.display())]
-    Parse { path: PathBuf, key: String, message: String },
+    /// Unreadable, malformed, or a value out of its range or at odds with another section
+    /// (gravity, mesh and box).
+    #[error(transparent)]
+    File(#[from] SceneFileError),
     /// A key of a sub-scene that the coupling owns (`flow.time`, `grains.time.dt`, …).
-    #[error("{path}: {key}: {message}", path = .path.display())]
+    #[error("{path}: key `{key}`: {message}", path = .path.display())]
     Owned { path: PathBuf, key: String, message: String },
-    /// A value outside its range, or sections that do not agree (gravity, mesh and box).
-    #[error("{path}: {key}: expected {expected}, found {found}", path = .path.display())]
-    Invalid { path: PathBuf, key: String, expected: String, found: String },
     /// Any other error of the granular scene loader on `[grains]` (e.g. an unreadable packing).
     #[error("{path} [grains]: {source}", path = .path.display())]
     Grains { path: PathBuf, source: granular::scene::SceneError },
@@ -29,18 +26,18 @@ pub enum CoupledSceneError {
 
 impl CoupledSceneError {
     pub(crate) fn invalid(path: &Path, key: &str, expected: impl Into<String>, found: impl std::fmt::Display) -> Self {
-        Self::Invalid { path: path.to_path_buf(), key: key.to_string(), expected: expected.into(), found: found.to_string() }
+        SceneFileError::invalid(path, key, expected, found).into()
     }
 
     pub(crate) fn parse(path: &Path, e: schemas::files::TomlError) -> Self {
-        Self::Parse { path: path.to_path_buf(), key: e.key, message: e.message }
+        SceneFileError::parse(path, e).into()
     }
 
     /// A granular loader's error on the `[grains]` section of the envelope `path`: range errors
     /// get the key prefix `grains.`, the others are wrapped whole.
     pub(crate) fn in_grains(path: &Path, e: granular::scene::SceneError) -> Self {
         match e {
-            granular::scene::SceneError::Invalid { key, expected, found, .. } => Self::Invalid { path: path.to_path_buf(), key: format!("grains.{key}"), expected, found },
+            granular::scene::SceneError::File(SceneFileError::Invalid { key, expected, found, .. }) => Self::invalid(path, &format!("grains.{key}"), expected, found),
             source => Self::Grains { path: path.to_path_buf(), source },
         }
     }
@@ -49,7 +46,7 @@ impl CoupledSceneError {
     /// the key prefix `flow.`, the others are wrapped whole.
     pub(crate) fn in_flow(path: &Path, e: fluid::scene::SceneError) -> Self {
         match e {
-            fluid::scene::SceneError::Invalid { key, expected, found, .. } => Self::Invalid { path: path.to_path_buf(), key: format!("flow.{key}"), expected, found },
+            fluid::scene::SceneError::File(SceneFileError::Invalid { key, expected, found, .. }) => Self::invalid(path, &format!("flow.{key}"), expected, found),
             source => Self::Flow { path: path.to_path_buf(), source },
         }
     }

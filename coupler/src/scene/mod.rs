@@ -46,7 +46,7 @@ pub struct CoupledScene {
 impl CoupledScene {
     /// Reads, parses and validates a coupled (or plain granular) scene file.
     pub fn load(path: &Path) -> Result<Self, CoupledSceneError> {
-        let text = std::fs::read_to_string(path).map_err(|source| CoupledSceneError::Read { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| CoupledSceneError::from(schemas::files::SceneFileError::Read { path: path.to_path_buf(), source }))?;
         Self::parse(&text, path, Some(path))
     }
 
@@ -144,7 +144,7 @@ impl CoupledScene {
         }
         check_owned(&raw, label)?;
         if !raw.contains_key("grains") {
-            return Err(CoupledSceneError::Parse { path: label.into(), key: "grains".into(), message: "missing: a coupled scene needs a [grains] section (a granular scene, keys of examples/reference.toml)".into() });
+            return Err(schemas::files::SceneFileError::Parse { path: label.into(), key: "grains".into(), message: "missing: a coupled scene needs a [grains] section (a granular scene, keys of examples/reference.toml)".into() }.into());
         }
         let envelope: Envelope = parse_toml(text).map_err(|e| CoupledSceneError::parse(label, e))?;
         Self::assemble(envelope, label, source)

@@ -60,10 +60,10 @@ fn with(after: &str, line: &str) -> String {
 }
 
 /// The message of the error `text` gives, labelled `case.toml`; it must name the file and the key
-/// path (`case.toml: <key>:`) and contain every one of `parts`.
+/// path (``case.toml: key `<key>`:``) and contain every one of `parts`.
 fn assert_error(text: &str, key: &str, parts: &[&str]) {
     let message = CoupledScene::from_text(text, "case.toml").expect_err("the scene must be refused").to_string();
-    for part in [format!("case.toml: {key}")].iter().map(String::as_str).chain(parts.iter().copied()) {
+    for part in [format!("case.toml: key `{key}`")].iter().map(String::as_str).chain(parts.iter().copied()) {
         assert!(message.contains(part), "{message:?} should contain {part:?}");
     }
 }
@@ -207,7 +207,7 @@ fn the_mesh_must_not_be_finer_than_the_disks() {
     let packing = examples().join("settling_disk_packing.json");
     let disk = std::fs::read_to_string(examples().join("settling_disk.toml")).unwrap().replace("settling_disk_packing.json", &packing.to_string_lossy()).replace("nx = 4, ny = 20", "nx = 40, ny = 200");
     let message = CoupledScene::from_text(&disk, "case.toml").unwrap_err().to_string();
-    assert!(message.contains("case.toml: flow.mesh.rectangle") && message.contains("largest disk diameter 0.00215 m"), "{message}");
+    assert!(message.contains("case.toml: key `flow.mesh.rectangle`") && message.contains("largest disk diameter 0.00215 m"), "{message}");
 }
 
 #[test]

@@ -8,7 +8,7 @@ mod build;
 mod error;
 mod schema;
 
-pub use error::SceneError;
+pub use error::{SceneError, SceneFileError};
 pub use schema::*;
 
 use std::path::{Path, PathBuf};
@@ -27,7 +27,7 @@ pub struct LoadedScene {
 impl LoadedScene {
     /// Reads, parses and validates a scene file.
     pub fn load(path: &Path) -> Result<Self, SceneError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Read { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| SceneError::from(schemas::files::SceneFileError::Read { path: path.to_path_buf(), source }))?;
         let mut scene = Scene::parse(&text, path)?;
         if scene.name.is_none() {
             scene.name = path.file_stem().map(|s| s.to_string_lossy().into_owned());

@@ -257,7 +257,7 @@ impl Scene {
     /// Parses TOML, naming the key path and the line of the first unknown, missing or ill-typed
     /// key, or of a syntax error.
     pub fn parse(text: &str, path: &Path) -> Result<Self, SceneError> {
-        schemas::files::parse_toml(text).map_err(|e| SceneError::Parse { path: path.to_path_buf(), key: e.key, message: e.message })
+        schemas::files::parse_toml(text).map_err(|e| schemas::files::SceneFileError::parse(path, e).into())
     }
 
     /// Fills the defaults that depend on other keys, so that the resolved scene states them:

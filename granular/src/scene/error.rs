@@ -1,17 +1,13 @@
 //! Errors in scene files and the packings they name.
 
+pub use schemas::files::SceneFileError;
 use std::path::PathBuf;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
-    #[error("{path}: cannot read the scene file: {source}", path = .path.display())]
-    Read { path: PathBuf, source: std::io::Error },
-    /// Malformed TOML, unknown key, missing key or value of the wrong type.
-    #[error("{path}: key `{key}`: {message}", path = .path.display())]
-    Parse { path: PathBuf, key: String, message: String },
-    /// A value of the right type outside its allowed range.
-    #[error("{path}: key `{key}`: expected {expected}, found {found}", path = .path.display())]
-    Invalid { path: PathBuf, key: String, expected: String, found: String },
+    /// Unreadable, malformed, or a value out of its range.
+    #[error(transparent)]
+    File(#[from] SceneFileError),
     /// A packing file named by the scene is unreadable or inconsistent.
     #[error("{path}: {message}", path = .path.display())]
     Packing { path: PathBuf, message: String },
@@ -22,6 +18,6 @@ pub enum SceneError {
 
 impl SceneError {
     pub(crate) fn invalid(path: &std::path::Path, key: &str, expected: impl Into<String>, found: impl std::fmt::Display) -> Self {
-        Self::Invalid { path: path.to_path_buf(), key: key.to_string(), expected: expected.into(), found: found.to_string() }
+        SceneFileError::invalid(path, key, expected, found).into()
     }
 }
