@@ -3,16 +3,14 @@
 //! `coupler::inprocess`), against the same scene run as three processes (`coupler run`, the
 //! solvers sharing one CPU), whose difference is the cost of co-simulation; each round then runs
 //! the three processes again placed by the kernel (`--placement free`), for what the placement
-//! saves. That difference is split from the three-process
-//! run's critical path (its `summary.json`): the solvers' busy times above their in-process
-//! compute, and the transport between processes (wake-ups, reading messages). Besides the mean
-//! step, each kind of run gives its median step (in one process from the stages' timers, in three
-//! from the STEP commands' send times in `exchange.mcap`): the first steps of the immersed run,
-//! where the dry-prepared bed first meets the fluid, take 50-130 ms each and weigh about 1 ms in
-//! the mean of 200 steps (the final advance of step 0 and the prediction of step 1 each take
-//! ~0.5 M local solves, against ~10 k later: the contact network re-balances under the fluid's
-//! first pore-pressure response). The kinds of run alternate for [`ROUNDS`] rounds; the figures of
-//! each round and their medians go to a JSON report.
+//! saves. That difference is split from the three-process run's critical path (its
+//! `summary.json`): the solvers' busy times above their in-process compute, and the transport
+//! between processes (wake-ups, reading messages). Besides the mean step, each kind of run gives
+//! its median step (in one process from the stages' timers, in three from the STEP commands'
+//! send times in `exchange.mcap`), because the first steps of the immersed run, where the
+//! dry-prepared bed first meets the fluid and its contact network re-balances, cost many times a
+//! later step and weigh on the mean (figures in docs/performance.md). The kinds of run alternate
+//! for [`ROUNDS`] rounds; the figures of each round and their medians go to a JSON report.
 //!
 //!     cargo build --release --workspace --bins && cargo bench -p coupler --bench coupled
 //!     cargo bench -p coupler --bench coupled -- report.json      # another report path
