@@ -322,13 +322,7 @@ impl Driver<'_> {
 
     fn command(&self, kind: u32, time: f64) -> Command {
         let c = &self.scene.coupling;
-        let mut flags = 0;
-        if self.scene.is_immersed() {
-            flags |= FLAG_FLUID;
-            if c.predictor_corrector {
-                flags |= FLAG_PREDICTOR_CORRECTOR;
-            }
-        }
+        let flags = self.scene.step_flags();
         Command { protocol_version: PROTOCOL_VERSION, kind, step: self.step, time, dt: c.dt, flags, disk_count: self.disk_count, alpha: c.alpha, coupler_pid: std::process::id(), reserved: 0 }
     }
 
@@ -447,7 +441,7 @@ impl Driver<'_> {
             if f.header.step != self.step {
                 return Err(CoupleError::Protocol { role: "fluid", step: self.step, message: format!("forces of step {}", f.header.step) });
             }
-            if let Some(i) = f.items.iter().position(|x| !x.drag.iter().chain(&x.pressure).all(|v| v.is_finite())) {
+            if let Some(i) = f.items.iter().position(|x| !x.is_finite()) {
                 return Err(CoupleError::Protocol { role: "fluid", step: self.step, message: format!("the force on disk {i} is not finite") });
             }
             if f.header.phase == PHASE_FINAL {

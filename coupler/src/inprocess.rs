@@ -8,7 +8,7 @@ use crate::scene::CoupledScene;
 use fluid::participant::FluidParticipant;
 use granular::participant::GranularParticipant;
 use schemas::participant::{Input, Outbox, Participant, Phase};
-use schemas::protocol::{Command, DiskForce, DiskState, Role, COMMAND_START, COMMAND_STEP, FLAG_FLUID, FLAG_PREDICTOR_CORRECTOR};
+use schemas::protocol::{Command, DiskForce, DiskState, Role, COMMAND_START, COMMAND_STEP};
 use std::path::Path;
 use std::time::Instant;
 
@@ -78,13 +78,7 @@ impl Coupled {
         let c = &scene.coupling;
         let grains = GranularParticipant::initialize_coupled(&scene.grains, &out.join("granular"), out, c.volume_scale)?;
         let fluid = scene.flow.as_ref().map(|flow| FluidParticipant::new(flow, c.settings, &out.join("fluid"), out)).transpose()?;
-        let mut flags = 0;
-        if fluid.is_some() {
-            flags |= FLAG_FLUID;
-            if c.predictor_corrector {
-                flags |= FLAG_PREDICTOR_CORRECTOR;
-            }
-        }
+        let flags = scene.step_flags();
         let mut coupled = Self { grains, fluid, grains_out: Outbox::default(), fluid_out: Outbox::default(), stages: Stages::default(), steps: 0, flags, alpha: c.alpha };
         let start = Command { kind: COMMAND_START, flags, alpha: c.alpha, ..Command::default() };
         for phase in Phase::START {

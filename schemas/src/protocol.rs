@@ -77,6 +77,13 @@ pub struct DiskForce {
     pub pressure: [f64; 2],
 }
 
+impl DiskForce {
+    /// Every component finite: forces from a foreign solver are checked before use.
+    pub fn is_finite(&self) -> bool {
+        self.drag.iter().chain(&self.pressure).all(|v| v.is_finite())
+    }
+}
+
 /// Header of a [`DiskState`] slice (40 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

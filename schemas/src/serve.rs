@@ -109,7 +109,6 @@ impl Server {
         };
         self.out.clear();
         participant.advance(phase, command, input, &mut self.out).map_err(ServeError::solver)?;
-        drop(taken);
         self.publish()
     }
 
@@ -135,7 +134,7 @@ impl Server {
                 if h.phase != phase {
                     return Err(protocol(format!("step {step}: forces of phase {}, expected phase {phase}", h.phase)));
                 }
-                if let Some(i) = received.items.iter().position(|f| !(f.drag.iter().chain(&f.pressure).all(|v| v.is_finite()))) {
+                if let Some(i) = received.items.iter().position(|f| !f.is_finite()) {
                     return Err(protocol(format!("step {step}: the force on disk {i} is not finite")));
                 }
                 Ok(Taken::Forces(received))

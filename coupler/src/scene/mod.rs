@@ -61,6 +61,17 @@ impl CoupledScene {
         self.flow.is_some()
     }
 
+    /// The `FLAG_*` bits of this scene's commands (without `FLAG_OUTPUT`): a fluid, and the
+    /// predictor–corrector when it has one. They decide the phases of every step.
+    pub fn step_flags(&self) -> u32 {
+        use schemas::protocol::{FLAG_FLUID, FLAG_PREDICTOR_CORRECTOR};
+        match (self.is_immersed(), self.coupling.predictor_corrector) {
+            (false, _) => 0,
+            (true, false) => FLAG_FLUID,
+            (true, true) => FLAG_FLUID | FLAG_PREDICTOR_CORRECTOR,
+        }
+    }
+
     /// The whole coupled scene with defaults filled and file paths absolute, as TOML (written to
     /// `DIR/scene.toml` and into the MCAP metadata); it loads back to the same scene.
     pub fn resolved_toml(&self) -> String {
