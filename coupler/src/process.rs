@@ -58,7 +58,7 @@ pub struct Solver {
 /// Why a solver is no longer taking part.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Gone {
-    Exited(String),
+    Exited(ExitStatus),
     Vanished,
     Silent(Duration),
 }
@@ -66,7 +66,7 @@ pub enum Gone {
 impl std::fmt::Display for Gone {
     fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
         match self {
-            Gone::Exited(status) => write!(f, "exited ({status})"),
+            Gone::Exited(status) => write!(f, "exited ({})", describe(*status)),
             Gone::Vanished => write!(f, "is gone (no such process, zombie or stopped)"),
             Gone::Silent(t) => write!(f, "stopped answering (nothing for {:.1} s)", t.as_secs_f64()),
         }
@@ -101,7 +101,7 @@ impl Solver {
     pub fn check(&mut self, watch_silence: bool) -> Option<Gone> {
         if let Some(child) = self.child.as_mut() {
             if let Ok(Some(status)) = child.try_wait() {
-                return Some(Gone::Exited(describe(status)));
+                return Some(Gone::Exited(status));
             }
         }
         if let Some(pid) = self.pid {
@@ -117,12 +117,12 @@ impl Solver {
     /// process whose main thread has exited shows as a zombie while its other threads still wind
     /// down, and only then can it be reaped: waiting for that reports its exit code rather than
     /// "gone". A stopped process, or one started by hand, gives `None`.
-    fn reap_within(&mut self, grace: Duration) -> Option<String> {
+    fn reap_within(&mut self, grace: Duration) -> Option<ExitStatus> {
         let child = self.child.as_mut()?;
         let deadline = Instant::now() + grace;
         loop {
             match child.try_wait() {
-                Ok(Some(status)) => return Some(describe(status)),
+                Ok(Some(status)) => return Some(status),
                 Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(5)),
                 _ => return None,
             }
@@ -133,7 +133,7 @@ impl Solver {
     /// child, so that no zombie or orphan is left.
     pub fn stop(&mut self, grace: Duration) -> Option<String> {
         if let Some(status) = self.reap_within(grace) {
-            return Some(status);
+            return Some(describe(status));
         }
         let child = self.child.as_mut()?;
         let _ = child.kill();
@@ -164,13 +164,10 @@ pub fn first_gone(solvers: &mut [Solver], handshake_done: bool) -> Option<(usize
 pub fn when_gone(why: &Gone, handshake_done: bool, step: u64) -> String {
     match why {
         _ if !handshake_done => "during the handshake".to_string(),
-        Gone::Exited(status) if status == CLEAN_EXIT => format!("before DONE at step {step}"),
+        Gone::Exited(status) if status.success() => format!("before DONE at step {step}"),
         _ => format!("at step {step}"),
     }
 }
-
-/// [`describe`] of a zero exit code.
-const CLEAN_EXIT: &str = "exit code 0";
 
 fn describe(status: ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;

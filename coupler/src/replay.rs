@@ -536,7 +536,7 @@ impl Replayer<'_> {
                 if self.satisfied(need) {
                     return Ok(());
                 }
-                return Err(CoupleError::gone(&self.solver, why, self.handshake_done, self.step()).into());
+                return Err(CoupleError::gone(&self.solver, why, self.handshake_done, step).into());
             }
             if !self.handshake_done && self.launched_at.elapsed() > self.startup {
                 return Err(CoupleError::Startup { role: self.role.name(), timeout: self.startup }.into());
