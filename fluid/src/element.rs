@@ -10,7 +10,7 @@
 //!         + ∫ τ (u·∇w)·r_M + ∫ ρ τ_c (∇·w)(∇·v + ∂φ/∂t)                       [SUPG, LSIC]
 //!   R_q = ∫ q (∂φ/∂t + ∇·v) + ∫ (τ/ρ) ∇q·r_M                                      [PSPG]
 //! with the strong momentum residual r_M = ρ(v − vⁿ)/Δt + ρ∇·(v ⊗ u) − 2η d(u)∇φ + ∇p − f − φρg
-//! (with [`Physics::solid_pressure`], both R_w and r_M also get −(1 − φ)∇p: −φ∇p in all), and
+//! (with [`Properties::solid_pressure`], both R_w and r_M also get −(1 − φ)∇p: −φ∇p in all), and
 //! the grains' implicit friction +β u in both (lumped in R_w).
 //! (the second derivatives of P1 fields vanish), ∂φ/∂t = (φ − φⁿ)/Δt, and the element parameters
 //! τ = [(2/Δt)² + (2|u|/h)² + (4ν/h²)²]^(−1/2), τ_c = |u| h min(½, |u| h / (6ν)), ν = η/ρ,
@@ -50,26 +50,20 @@ pub struct Properties {
     pub solid_pressure: bool,
 }
 
-impl Properties {
-    /// The physics of one step of length `dt` (s).
-    pub fn at_step(&self, dt: f64) -> Physics {
-        Physics { rho: self.rho, eta: self.eta, gravity: self.gravity, dt, advection: self.advection, solid_pressure: self.solid_pressure }
-    }
-}
-
 /// What the elements of one step share: the fluid's [`Properties`] and the step's length. Built
 /// for each step ([`Properties::at_step`]), never stored.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Physics {
-    /// As in [`Properties`].
-    pub rho: f64,
-    pub eta: f64,
-    pub gravity: [f64; 2],
+    pub fluid: Properties,
     /// Time step (s); `f64::INFINITY` drops the time derivatives (steady Stokes/Navier–Stokes).
     pub dt: f64,
-    /// As in [`Properties`].
-    pub advection: bool,
-    pub solid_pressure: bool,
+}
+
+impl Properties {
+    /// The physics of one step of length `dt` (s).
+    pub fn at_step(self, dt: f64) -> Physics {
+        Physics { fluid: self, dt }
+    }
 }
 
 /// Geometry and known nodal fields of one triangle.
@@ -144,7 +138,7 @@ impl Element {
     /// The element of the data `e` for a step with the physics `k`.
     pub fn new(e: &ElementData, k: &Physics) -> Self {
         let inv_dt = if k.dt.is_finite() { 1.0 / k.dt } else { 0.0 };
-        let nu = k.eta / k.rho;
+        let nu = k.fluid.eta / k.fluid.rho;
         let h = 2.0 * (e.area / std::f64::consts::PI).sqrt();
         let phi_mean = (e.phi[0] + e.phi[1] + e.phi[2]) / 3.0;
         let interp = |bary: &[f64; 3], vals: [f64; 3]| vals[0] * bary[0] + vals[1] * bary[1] + vals[2] * bary[2];
@@ -154,7 +148,7 @@ impl Element {
             Point {
                 dphi_dt: (phi_q - interp(&bary, e.phi_old)) * inv_dt,
                 v_old: [0, 1].map(|a| interp(&bary, [e.v_old[0][a], e.v_old[1][a], e.v_old[2][a]])),
-                body: [0, 1].map(|a| -(force(a) + phi_q * k.rho * k.gravity[a])),
+                body: [0, 1].map(|a| -(force(a) + phi_q * k.fluid.rho * k.fluid.gravity[a])),
                 friction: interp(&bary, e.friction),
                 solid_share: -(1.0 - phi_q),
             }
@@ -168,12 +162,12 @@ impl Element {
             advective_scale: 4.0 / (h * h),
             tau_steady: (2.0 * inv_dt).powi(2) + (4.0 * nu / (h * h)).powi(2),
             grad_phi: (0..3).fold([0.0; 2], |g, i| [g[0] + e.phi[i] * e.grad[i][0], g[1] + e.phi[i] * e.grad[i][1]]),
-            viscosity: 2.0 * k.eta * phi_mean,
+            viscosity: 2.0 * k.fluid.eta * phi_mean,
             dphi_dt_mean: (0..3).map(|i| e.phi[i] - e.phi_old[i]).sum::<f64>() / 3.0 * inv_dt,
             friction: e.friction.map(|beta| beta * e.area / 3.0),
             open_edges: e.open_edges,
-            edge_viscosity: std::array::from_fn(|i| k.eta * (0.5 * (e.phi[i] + e.phi[(i + 1) % 3])) * 0.5),
-            backflow: e.backflow.map(|beta| if k.advection && beta > 0.0 { -0.5 * beta * k.rho } else { 0.0 }),
+            edge_viscosity: std::array::from_fn(|i| k.fluid.eta * (0.5 * (e.phi[i] + e.phi[(i + 1) % 3])) * 0.5),
+            backflow: e.backflow.map(|beta| if k.fluid.advection && beta > 0.0 { -0.5 * beta * k.fluid.rho } else { 0.0 }),
             points,
         }
     }
@@ -208,7 +202,7 @@ pub fn residual<T: Scalar>(e: &Element, k: &Physics, x: &[T; DOFS]) -> [T; DOFS]
     // Element-constant terms: viscous stress, pressure, LSIC (τ_c at the centroid).
     let u_centroid = [(u[0][0] + u[1][0] + u[2][0]).scale(1.0 / 3.0), (u[0][1] + u[1][1] + u[2][1]).scale(1.0 / 3.0)];
     let speed_c = (u_centroid[0] * u_centroid[0] + u_centroid[1] * u_centroid[1]).sqrt();
-    let tau_c = if k.advection { speed_c.scale(e.h) * (speed_c.scale(e.h_over_6nu)).min(c(0.5)) } else { T::ZERO };
+    let tau_c = if k.fluid.advection { speed_c.scale(e.h) * (speed_c.scale(e.h_over_6nu)).min(c(0.5)) } else { T::ZERO };
     let continuity = div_v + e.dphi_dt_mean;
     let p_mean = (p(0) + p(1) + p(2)).scale(1.0 / 3.0);
     for i in 0..3 {
@@ -217,7 +211,7 @@ pub fn residual<T: Scalar>(e: &Element, k: &Physics, x: &[T; DOFS]) -> [T; DOFS]
             // 2ηφ d(u) : ∇w, with ∫ φ = A φ̄ (φ is P1 and the rest constant).
             let viscous = (strain[a][0] * gw[0] + strain[a][1] * gw[1]).scale(e.viscosity);
             let pressure = p_mean * (-gw[a]);
-            let lsic = tau_c * continuity * (k.rho * gw[a]);
+            let lsic = tau_c * continuity * (k.fluid.rho * gw[a]);
             r[3 * i + a] += (viscous + pressure + lsic).scale(e.area);
         }
     }
@@ -252,7 +246,7 @@ pub fn residual<T: Scalar>(e: &Element, k: &Physics, x: &[T; DOFS]) -> [T; DOFS]
     }
     // Quadrature-point terms; τ's time and viscous parts, (2/Δt)² + (4ν/h²)², are the element's.
     let w = e.area / 3.0;
-    let (rho_over_dt, inv_rho) = (k.rho * inv_dt, 1.0 / k.rho);
+    let (rho_over_dt, inv_rho) = (k.fluid.rho * inv_dt, 1.0 / k.fluid.rho);
     for (bary, point) in QUADRATURE.iter().zip(&e.points) {
         let interp = |vals: [T; 3]| vals[0] * bary[0] + vals[1] * bary[1] + vals[2] * bary[2];
         let uq = [interp([u[0][0], u[1][0], u[2][0]]), interp([u[0][1], u[1][1], u[2][1]])];
@@ -261,28 +255,28 @@ pub fn residual<T: Scalar>(e: &Element, k: &Physics, x: &[T; DOFS]) -> [T; DOFS]
         for a in 0..2 {
             // Time derivative, advection and body forces: the Galerkin terms integrated here.
             let mut local = (vq[a] + (-point.v_old[a])).scale(rho_over_dt);
-            if k.advection {
+            if k.fluid.advection {
                 // ∇·(v ⊗ u)_a = (u·∇) v_a + v_a ∇·u
-                local += (uq[0] * grad_v[a][0] + uq[1] * grad_v[a][1] + vq[a] * div_u).scale(k.rho);
+                local += (uq[0] * grad_v[a][0] + uq[1] * grad_v[a][1] + vq[a] * div_u).scale(k.fluid.rho);
             }
             local = local + c(point.body[a]);
-            if k.solid_pressure {
+            if k.fluid.solid_pressure {
                 local = local + grad_p[a].scale(point.solid_share);
             }
             for i in 0..3 {
                 r[3 * i + a] += local.scale(w * bary[i]);
             }
-            let viscous = (strain[a][0] * e.grad_phi[0] + strain[a][1] * e.grad_phi[1]).scale(2.0 * k.eta);
+            let viscous = (strain[a][0] * e.grad_phi[0] + strain[a][1] * e.grad_phi[1]).scale(2.0 * k.fluid.eta);
             let friction = uq[a].scale(point.friction);
             strong[a] = local + friction + (-viscous) + grad_p[a];
         }
         // (2|u|/h)² from |u|² directly: no square root, and a derivative that stays finite at u = 0.
-        let advective = if k.advection { (uq[0] * uq[0] + uq[1] * uq[1]).scale(e.advective_scale) } else { T::ZERO };
+        let advective = if k.fluid.advection { (uq[0] * uq[0] + uq[1] * uq[1]).scale(e.advective_scale) } else { T::ZERO };
         let tau = (advective + e.tau_steady).sqrt().recip();
         for i in 0..3 {
             let gw = e.grad[i];
             // SUPG: τ (u·∇w) · r_M
-            if k.advection {
+            if k.fluid.advection {
                 let u_grad_w = uq[0] * gw[0] + uq[1] * gw[1];
                 for a in 0..2 {
                     r[3 * i + a] += (tau * u_grad_w * strong[a]).scale(w);

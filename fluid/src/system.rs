@@ -328,7 +328,7 @@ fn partition(mesh: &Mesh, count: usize) -> Vec<Part> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::element::ElementData;
+    use crate::element::{ElementData, Properties};
     use crate::mesh::rectangle;
 
     /// A Jacobian like the bench's cavity (1 × 1, Re = 100, walls fixed, one pressure pinned), or
@@ -343,7 +343,7 @@ pub(crate) mod tests {
     /// [`jacobian`] assembled by `assemble` in `parts` parts (default: those of [`System::new`]).
     fn jacobian_in_parts(n: usize, coupled: bool, parts: Option<usize>, assemble: Assembly) -> System {
         let mesh = if coupled { rectangle([0.0, 0.0], 0.4, 0.15, n, 3 * n / 8) } else { rectangle([0.0, 0.0], 1.0, 1.0, n, n) };
-        let physics = Physics { rho: if coupled { 1000.0 } else { 1.0 }, eta: 0.01, gravity: [0.0, -9.81], dt: 0.01, advection: true, solid_pressure: coupled };
+        let physics = Properties { rho: if coupled { 1000.0 } else { 1.0 }, eta: 0.01, gravity: [0.0, -9.81], advection: true, solid_pressure: coupled }.at_step(0.01);
         let column = |q: [f64; 2]| coupled && q[0] < 0.1 && q[1] < 0.1;
         let data: Vec<Element> = (0..mesh.triangles.len())
             .map(|e| {

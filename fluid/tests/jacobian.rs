@@ -1,7 +1,7 @@
 //! The Newton Jacobian (derivatives carried by the dual numbers) against central finite
 //! differences of the residual on random states, element by element and for the assembled system.
 
-use fluid::element::{residual, Element, ElementData, Physics, D, DOFS};
+use fluid::element::{residual, Element, ElementData, Properties, D, DOFS};
 
 /// A small deterministic generator (xorshift), to avoid a dependency for test data.
 struct Rng(u64);
@@ -41,7 +41,8 @@ fn element_jacobian_matches_finite_differences() {
     let mut rng = Rng(0x9e3779b97f4a7c15);
     for case in 0..200 {
         let data = random_element(&mut rng);
-        let physics = Physics { rho: 1000.0, eta: 1e-3 * rng.uniform(0.5, 50.0), gravity: [0.0, -9.81], dt: rng.uniform(1e-4, 1e-2), advection: case % 4 != 0, solid_pressure: case % 3 == 0 };
+        let fluid = Properties { rho: 1000.0, eta: 1e-3 * rng.uniform(0.5, 50.0), gravity: [0.0, -9.81], advection: case % 4 != 0, solid_pressure: case % 3 == 0 };
+        let physics = fluid.at_step(rng.uniform(1e-4, 1e-2));
         let e = Element::new(&data, &physics);
         let x0: [f64; DOFS] = std::array::from_fn(|a| if a % 3 == 2 { rng.uniform(-50.0, 50.0) } else { rng.uniform(-0.2, 0.2) });
         let r = residual(&e, &physics, &std::array::from_fn(|a| D::variable(x0[a], a)));

@@ -10,7 +10,7 @@
 //! Why the pressure part is not in the reaction: the fluid's momentum equation (docs/design.md §3.1)
 //! written with the full −∇p and the reaction f = −Σ(F_drag + F_pressure) is, in the continuum,
 //! −φ∇p with the reaction of the drag alone, since −Σ F_pressure per unit volume is (1 − φ)∇p.
-//! The fluid takes the second form, implicitly ([`crate::element::Physics::solid_pressure`]): at
+//! The fluid takes the second form, implicitly ([`crate::element::Properties::solid_pressure`]): at
 //! rest ∇p = ρ_f g exactly for any porosity, and each grain feels −V_p ∇p = −V_p ρ_f g
 //! (Archimedes). Carried explicitly in f instead, the pressure part lags a step behind the
 //! pressure it balances, and a lone grain in a coarse element sees only part of its buoyancy

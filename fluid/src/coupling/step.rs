@@ -37,7 +37,7 @@ pub struct CoupledFluid {
 
 impl CoupledFluid {
     /// Couples `fluid`, which then takes the solid's share of the pressure gradient itself
-    /// ([`crate::element::Physics::solid_pressure`]).
+    /// ([`crate::element::Properties::solid_pressure`]).
     pub fn new(mut fluid: Fluid, coupling: Coupling) -> Self {
         fluid.physics.solid_pressure = true;
         Self { fluid, coupling, before: None, predicted: Vec::new(), actual: Vec::new(), scratch: Vec::new() }
